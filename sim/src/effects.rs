@@ -1,0 +1,399 @@
+//! Model effects: the named, composable pieces of the actuator and sensor paths.
+//!
+//! A joint's path is built from an [`EffectSet`] (config) into a [`JointActuator`] (runtime).
+//! Command path, applied at physics-step resolution:
+//!
+//! `u → gain (k·u) → dead time → velocity limit (v_pos / v_neg) → backlash (play w) → servo target`
+//!
+//! Sensor path, applied when the controller reads the joint at each 10 ms tick:
+//!
+//! `q → + sensor offset → + Gaussian noise → quantisation → reading`
+//!
+//! `coulomb_friction` acts inside the physics (Rapier's per-DoF dry friction) and is applied by
+//! the world. Every effect has an `enabled` flag, so a per-joint entry can switch off what the
+//! default set switches on. Adding an effect means: a config struct here, a field in
+//! [`EffectSet`], and its stage in [`JointActuator`]; the world does not change.
+//!
+//! **Dead time convention.** `delay_s` is the dead time as a robot log shows it: the time from the
+//! tick at which a command is sent to the first tick whose reading can differ. Even with no
+//! transport delay, a reading shows a command one control cycle later (the physics between two
+//! ticks moves the joint), so the transport delay inside the path is `delay_s − control_dt`
+//! (never negative), rounded to physics steps.
+
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+fn yes() -> bool {
+    true
+}
+
+/// Dead time of the command path.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Delay {
+    /// Whether the effect is active.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Dead time from command to the first reading that shows it, s.
+    pub delay_s: f64,
+}
+
+/// Rate limit of the motor, possibly different per direction.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VelocityLimit {
+    /// Whether the effect is active.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Largest speed in the positive direction, rad/s.
+    pub v_pos_rad_s: f64,
+    /// Largest speed in the negative direction, rad/s (a positive number).
+    pub v_neg_rad_s: f64,
+}
+
+/// Gear play between motor and joint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Backlash {
+    /// Whether the effect is active.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Total play, rad.
+    pub width_rad: f64,
+}
+
+/// Dry (Coulomb) friction in the joint, applied by the physics engine.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CoulombFriction {
+    /// Whether the effect is active.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Largest friction torque, N·m.
+    pub torque_nm: f64,
+}
+
+/// Constant offset of the angle sensor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorOffset {
+    /// Whether the effect is active.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Offset added to the true angle, rad.
+    pub offset_rad: f64,
+}
+
+/// Steady-state gain error of the position loop.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gain {
+    /// Whether the effect is active.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Ratio of reached to commanded angle.
+    pub k: f64,
+}
+
+/// Quantisation of the angle sensor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Quantisation {
+    /// Whether the effect is active.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Resolution, rad (the NAO's encoders: 0.1° = 0.0017453 rad).
+    pub step_rad: f64,
+}
+
+/// Gaussian noise of the angle sensor.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Noise {
+    /// Whether the effect is active.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Standard deviation, rad.
+    pub std_rad: f64,
+}
+
+/// The effects of one joint, each optional. Per-joint sets are merged over the default set
+/// field by field: a joint entry replaces the default's entry of the same effect.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EffectSet {
+    /// Dead time.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delay: Option<Delay>,
+    /// Velocity limit. Where a joint has none, the URDF limit is used if
+    /// `velocity_limit_from_urdf` is set in the actuator config.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub velocity_limit: Option<VelocityLimit>,
+    /// Gear play.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub backlash: Option<Backlash>,
+    /// Dry friction.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coulomb_friction: Option<CoulombFriction>,
+    /// Sensor offset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor_offset: Option<SensorOffset>,
+    /// Gain error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain: Option<Gain>,
+    /// Sensor quantisation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quantisation: Option<Quantisation>,
+    /// Sensor noise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub noise: Option<Noise>,
+}
+
+impl EffectSet {
+    /// `over` merged on top of `self`: every effect `over` names replaces this set's.
+    pub fn merged_with(&self, over: &EffectSet) -> EffectSet {
+        EffectSet {
+            delay: over.delay.clone().or_else(|| self.delay.clone()),
+            velocity_limit: over.velocity_limit.clone().or_else(|| self.velocity_limit.clone()),
+            backlash: over.backlash.clone().or_else(|| self.backlash.clone()),
+            coulomb_friction: over.coulomb_friction.clone().or_else(|| self.coulomb_friction.clone()),
+            sensor_offset: over.sensor_offset.clone().or_else(|| self.sensor_offset.clone()),
+            gain: over.gain.clone().or_else(|| self.gain.clone()),
+            quantisation: over.quantisation.clone().or_else(|| self.quantisation.clone()),
+            noise: over.noise.clone().or_else(|| self.noise.clone()),
+        }
+    }
+
+    /// Checks every parameter; returns `(field, reason)` of the first bad one.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        fn finite_nonneg(name: &str, v: f64) -> Result<(), (String, String)> {
+            if !v.is_finite() {
+                return Err((name.into(), format!("must be finite, got {v}")));
+            }
+            if v < 0.0 {
+                return Err((name.into(), format!("must not be negative, got {v}")));
+            }
+            Ok(())
+        }
+        if let Some(d) = &self.delay {
+            finite_nonneg("delay.delay_s", d.delay_s)?;
+            if d.delay_s > 1.0 {
+                return Err(("delay.delay_s".into(), format!("{} s is not a motor dead time", d.delay_s)));
+            }
+        }
+        if let Some(v) = &self.velocity_limit {
+            finite_nonneg("velocity_limit.v_pos_rad_s", v.v_pos_rad_s)?;
+            finite_nonneg("velocity_limit.v_neg_rad_s", v.v_neg_rad_s)?;
+            if v.v_pos_rad_s == 0.0 || v.v_neg_rad_s == 0.0 {
+                return Err(("velocity_limit".into(), "limits must be positive".into()));
+            }
+        }
+        if let Some(b) = &self.backlash {
+            finite_nonneg("backlash.width_rad", b.width_rad)?;
+        }
+        if let Some(c) = &self.coulomb_friction {
+            finite_nonneg("coulomb_friction.torque_nm", c.torque_nm)?;
+        }
+        if let Some(o) = &self.sensor_offset {
+            if !o.offset_rad.is_finite() {
+                return Err(("sensor_offset.offset_rad".into(), "must be finite".into()));
+            }
+        }
+        if let Some(g) = &self.gain {
+            if !g.k.is_finite() || g.k <= 0.0 {
+                return Err(("gain.k".into(), format!("must be a positive number, got {}", g.k)));
+            }
+        }
+        if let Some(q) = &self.quantisation {
+            finite_nonneg("quantisation.step_rad", q.step_rad)?;
+        }
+        if let Some(n) = &self.noise {
+            finite_nonneg("noise.std_rad", n.std_rad)?;
+        }
+        Ok(())
+    }
+}
+
+/// The runtime path of one joint, built from a merged [`EffectSet`].
+#[derive(Clone, Debug)]
+pub struct JointActuator {
+    gain: f64,
+    delay_steps: usize,
+    v_pos: f64,
+    v_neg: f64,
+    half_play: f64,
+    offset: f64,
+    noise_std: f64,
+    quantum: f64,
+    /// Dry friction torque, N·m (applied by the world).
+    pub friction_torque: f64,
+    // state
+    pending: VecDeque<(u64, f64)>,
+    delayed: f64,
+    motor: f64,
+    output: f64,
+}
+
+impl JointActuator {
+    /// Builds the path. `dt` is the physics step and `control_dt` the controller cycle.
+    pub fn new(effects: &EffectSet, dt: f64, control_dt: f64) -> Self {
+        let on = |e: bool| e;
+        let delay_s = effects.delay.as_ref().filter(|d| on(d.enabled)).map_or(0.0, |d| d.delay_s);
+        let transport = (delay_s - control_dt).max(0.0);
+        let (v_pos, v_neg) = effects
+            .velocity_limit
+            .as_ref()
+            .filter(|v| v.enabled)
+            .map_or((f64::INFINITY, f64::INFINITY), |v| (v.v_pos_rad_s, v.v_neg_rad_s));
+        JointActuator {
+            gain: effects.gain.as_ref().filter(|g| g.enabled).map_or(1.0, |g| g.k),
+            delay_steps: (transport / dt).round() as usize,
+            v_pos,
+            v_neg,
+            half_play: effects.backlash.as_ref().filter(|b| b.enabled).map_or(0.0, |b| 0.5 * b.width_rad),
+            offset: effects.sensor_offset.as_ref().filter(|o| o.enabled).map_or(0.0, |o| o.offset_rad),
+            noise_std: effects.noise.as_ref().filter(|n| n.enabled).map_or(0.0, |n| n.std_rad),
+            quantum: effects.quantisation.as_ref().filter(|q| q.enabled).map_or(0.0, |q| q.step_rad),
+            friction_torque: effects
+                .coulomb_friction
+                .as_ref()
+                .filter(|c| c.enabled)
+                .map_or(0.0, |c| c.torque_nm),
+            pending: VecDeque::with_capacity(16),
+            delayed: 0.0,
+            motor: 0.0,
+            output: 0.0,
+        }
+    }
+
+    /// Puts the whole path at rest at angle `q` (no pending commands).
+    pub fn reset(&mut self, q: f64) {
+        self.pending.clear();
+        self.delayed = q;
+        self.motor = q;
+        self.output = q;
+    }
+
+    /// Transport delay in physics steps.
+    pub fn delay_steps(&self) -> usize {
+        self.delay_steps
+    }
+
+    /// A command sent at physics step `step`: it reaches the servo `delay_steps` later.
+    pub fn command(&mut self, step: u64, u: f64) {
+        let release = step + self.delay_steps as u64;
+        self.pending.push_back((release, self.gain * u));
+    }
+
+    /// Advances the path to physics step `step` and returns the servo target.
+    pub fn servo_target(&mut self, step: u64, dt: f64) -> f64 {
+        while let Some(&(release, u)) = self.pending.front() {
+            if release > step {
+                break;
+            }
+            self.delayed = u;
+            self.pending.pop_front();
+        }
+        let diff = self.delayed - self.motor;
+        self.motor += diff.clamp(-self.v_neg * dt, self.v_pos * dt);
+        if self.motor - self.output > self.half_play {
+            self.output = self.motor - self.half_play;
+        } else if self.output - self.motor > self.half_play {
+            self.output = self.motor + self.half_play;
+        }
+        self.output
+    }
+
+    /// The sensor reading for a true angle `q`; `gauss` is a standard normal draw.
+    pub fn read(&self, q: f64, gauss: f64) -> f64 {
+        let mut r = q + self.offset + self.noise_std * gauss;
+        if self.quantum > 0.0 {
+            r = (r / self.quantum).round() * self.quantum;
+        }
+        r
+    }
+
+    /// Whether the sensor path draws noise.
+    pub fn has_noise(&self) -> bool {
+        self.noise_std > 0.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn set_with(delay: f64) -> EffectSet {
+        EffectSet { delay: Some(Delay { enabled: true, delay_s: delay }), ..Default::default() }
+    }
+
+    #[test]
+    fn dead_time_releases_command_after_transport_delay() {
+        // 30 ms dead time, 5 ms physics, 10 ms control: 20 ms transport = 4 steps.
+        let mut a = JointActuator::new(&set_with(0.03), 0.005, 0.01);
+        a.reset(0.0);
+        assert_eq!(a.delay_steps(), 4);
+        a.command(0, 1.0);
+        for s in 0..4 {
+            assert_eq!(a.servo_target(s, 0.005), 0.0, "step {s}");
+        }
+        assert_eq!(a.servo_target(4, 0.005), 1.0);
+    }
+
+    #[test]
+    fn joint_entry_overrides_default_and_can_switch_off() {
+        let default = set_with(0.03);
+        let joint = EffectSet { delay: Some(Delay { enabled: false, delay_s: 0.03 }), ..Default::default() };
+        let merged = default.merged_with(&joint);
+        let a = JointActuator::new(&merged, 0.005, 0.01);
+        assert_eq!(a.delay_steps(), 0);
+        let merged = default.merged_with(&EffectSet::default());
+        assert_eq!(JointActuator::new(&merged, 0.005, 0.01).delay_steps(), 4);
+    }
+
+    #[test]
+    fn velocity_limit_is_per_direction() {
+        let set = EffectSet {
+            velocity_limit: Some(VelocityLimit { enabled: true, v_pos_rad_s: 2.0, v_neg_rad_s: 1.0 }),
+            ..Default::default()
+        };
+        let mut a = JointActuator::new(&set, 0.01, 0.01);
+        a.reset(0.0);
+        a.command(0, 1.0);
+        assert!((a.servo_target(0, 0.01) - 0.02).abs() < 1e-12);
+        a.command(1, -1.0);
+        assert!((a.servo_target(1, 0.01) - 0.01).abs() < 1e-12);
+    }
+
+    #[test]
+    fn backlash_holds_output_until_play_is_taken_up() {
+        let set = EffectSet { backlash: Some(Backlash { enabled: true, width_rad: 0.1 }), ..Default::default() };
+        let mut a = JointActuator::new(&set, 0.01, 0.01);
+        a.reset(0.0);
+        a.command(0, 0.2);
+        assert!((a.servo_target(0, 0.01) - 0.15).abs() < 1e-12);
+        // reverse by less than the play: output does not move
+        a.command(1, 0.12);
+        assert!((a.servo_target(1, 0.01) - 0.15).abs() < 1e-12);
+        a.command(2, 0.0);
+        assert!((a.servo_target(2, 0.01) - 0.05).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sensor_path_offsets_and_quantises() {
+        let set = EffectSet {
+            sensor_offset: Some(SensorOffset { enabled: true, offset_rad: 0.01 }),
+            quantisation: Some(Quantisation { enabled: true, step_rad: 0.001 }),
+            ..Default::default()
+        };
+        let a = JointActuator::new(&set, 0.005, 0.01);
+        assert!((a.read(0.1004, 0.0) - 0.110).abs() < 1e-12);
+    }
+
+    #[test]
+    fn validation_rejects_negative_delay_and_nan_gain() {
+        assert!(set_with(-0.01).validate().unwrap_err().0.contains("delay_s"));
+        let g = EffectSet { gain: Some(Gain { enabled: true, k: f64::NAN }), ..Default::default() };
+        assert_eq!(g.validate().unwrap_err().0, "gain.k");
+    }
+}

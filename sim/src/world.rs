@@ -1,0 +1,727 @@
+//! The simulated world: one NAO multibody on turf in front of a ball, stepped at a fine physics
+//! step under a 100 Hz controller.
+//!
+//! [`World::control_step`] is one controller cycle: the commands go into each joint's
+//! [`JointActuator`] (dead time, velocity limit, …), then the physics runs
+//! `control_dt / dt` steps with the servo targets updated at each step, the turf acts on the
+//! ball, and the sensors are read at the end of the cycle (quantised angles, IMU).
+
+use crate::config::WorldConfig;
+use crate::effects::JointActuator;
+use crate::error::{Result, SimError};
+use crate::joints::{Joint, JointArray, NUM_JOINTS};
+use crate::robot::{insert_robot, RobotDescription, RobotHandles, GROUP_BALL, GROUP_GROUND, GROUP_ROBOT};
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use rapier3d::prelude::*;
+
+/// Distance under which two shapes count as touching, m (Rapier reports contacts up to its
+/// prediction distance, 2 cm, away).
+pub const TOUCH_DISTANCE: f64 = 1e-3;
+/// Linear speed that no body of this world reaches in a sane simulation, m/s.
+pub const ABSURD_SPEED: f64 = 50.0;
+/// Angular speed that no body of this world reaches in a sane simulation, rad/s.
+pub const ABSURD_SPIN: f64 = 2000.0;
+
+/// All Rapier state that a reset restores.
+#[derive(Clone)]
+struct Sets {
+    islands: IslandManager,
+    broad_phase: DefaultBroadPhase,
+    narrow_phase: NarrowPhase,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibodies: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd: CCDSolver,
+}
+
+/// What the robot's own sensors report at the end of a control cycle.
+#[derive(Clone, Debug, Default)]
+pub struct Sensors {
+    /// Time of the reading, s.
+    pub time_s: f64,
+    /// Measured joint angles (after the sensor effects), rad.
+    pub joint_angles: JointArray,
+    /// Torso orientation as (roll, pitch, yaw), rad.
+    pub torso_rpy: Vector3<f64>,
+    /// Gyro: angular velocity in the torso frame, rad/s.
+    pub gyro: Vector3<f64>,
+    /// Accelerometer: specific force at the torso origin in the torso frame, m/s²
+    /// (reads +g upward when still).
+    pub accel: Vector3<f64>,
+    /// Linear acceleration of the torso origin in the world frame, m/s² (gravity removed).
+    pub torso_accel_world: Vector3<f64>,
+}
+
+/// Why the robot counts as fallen.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Fall {
+    /// The torso tilted past the threshold (degrees).
+    Tilt(f64),
+    /// A body other than the soles touched the ground (link name).
+    Touch(String),
+}
+
+impl std::fmt::Display for Fall {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Fall::Tilt(d) => write!(f, "torso tilt {d:.1}°"),
+            Fall::Touch(l) => write!(f, "{l} touched the ground"),
+        }
+    }
+}
+
+/// The world.
+pub struct World {
+    cfg: WorldConfig,
+    desc: RobotDescription,
+    params: IntegrationParameters,
+    gravity: Vector,
+    pipeline: PhysicsPipeline,
+    sets: Sets,
+    initial: Sets,
+    robot: RobotHandles,
+    ground: ColliderHandle,
+    ball: RigidBodyHandle,
+    ball_start: Vector3<f64>,
+    actuators: Vec<JointActuator>,
+    stand: JointArray,
+    targets: JointArray,
+    commands: JointArray,
+    servos_on: bool,
+    suspended: bool,
+    step_index: u64,
+    rng: ChaCha8Rng,
+    sensors: Sensors,
+    prev_origin_vel: Vector3<f64>,
+    ball_still_s: f64,
+    ball_rest: Option<(Vector3<f64>, f64)>,
+    ball_on_ground: bool,
+}
+
+fn v3(v: Vector) -> Vector3<f64> {
+    Vector3::new(v.x as f64, v.y as f64, v.z as f64)
+}
+
+fn iso(p: &Pose) -> Isometry3<f64> {
+    let q = p.rotation;
+    Isometry3::from_parts(
+        Translation3::new(p.translation.x as f64, p.translation.y as f64, p.translation.z as f64),
+        UnitQuaternion::from_quaternion(Quaternion::new(q.w as f64, q.x as f64, q.y as f64, q.z as f64)),
+    )
+}
+
+impl World {
+    /// Builds the world from a config: loads the URDF, builds robot, ground and ball, and puts the
+    /// robot in its stand pose.
+    pub fn new(cfg: &WorldConfig) -> Result<World> {
+        cfg.validate()?;
+        let (text, file) = cfg.urdf_text()?;
+        let desc = RobotDescription::parse(&text, &file, cfg)?;
+        let mut params = IntegrationParameters::default();
+        params.dt = cfg.physics.dt_s as Real;
+        params.num_solver_iterations = cfg.physics.substeps;
+        params.num_internal_stabilization_iterations = cfg.physics.stabilization_iterations;
+        let mut sets = Sets {
+            islands: IslandManager::new(),
+            broad_phase: DefaultBroadPhase::default(),
+            narrow_phase: NarrowPhase::new(),
+            bodies: RigidBodySet::new(),
+            colliders: ColliderSet::new(),
+            impulse_joints: ImpulseJointSet::new(),
+            multibodies: MultibodyJointSet::new(),
+            soft_bodies: SoftBodySet::default(),
+            ccd: CCDSolver::new(),
+        };
+        let robot = insert_robot(&desc, cfg, &mut sets.bodies, &mut sets.colliders, &mut sets.multibodies)?;
+        // ground: a large box whose top face is z = 0
+        let ground_body = sets.bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.5)));
+        let ground = sets.colliders.insert_with_parent(
+            ColliderBuilder::cuboid(50.0, 50.0, 0.5)
+                .friction(cfg.turf.friction as Real)
+                .restitution(cfg.turf.restitution as Real)
+                .collision_groups(InteractionGroups::new(GROUP_GROUND, GROUP_ROBOT | GROUP_BALL, InteractionTestMode::And)),
+            ground_body,
+            &mut sets.bodies,
+        );
+        // ball: thin shell, 2/3·m·r²
+        let r = 0.5 * cfg.ball.diameter_m;
+        let m = cfg.ball.mass_kg;
+        let i = (2.0 / 3.0 * m * r * r) as Real;
+        let ball_start = Self::ball_start_position(&robot, &sets, cfg);
+        let ball = sets.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(ball_start.x as Real, ball_start.y as Real, ball_start.z as Real))
+                .additional_mass_properties(MassProperties::new(Vector::ZERO, m as Real, Vector::splat(i)))
+                .ccd_enabled(true)
+                .can_sleep(false),
+        );
+        sets.bodies[ball].set_allow_fast_rotation(true);
+        sets.colliders.insert_with_parent(
+            ColliderBuilder::ball(r as Real)
+                .density(0.0)
+                .friction(cfg.ball.friction as Real)
+                .restitution(cfg.ball.restitution as Real)
+                .collision_groups(InteractionGroups::new(GROUP_BALL, GROUP_ROBOT | GROUP_GROUND, InteractionTestMode::And)),
+            ball,
+            &mut sets.bodies,
+        );
+        // mass properties are otherwise only computed at the first step
+        for h in robot.link_bodies.iter().chain(std::iter::once(&ball)) {
+            let cols = sets.colliders.clone();
+            sets.bodies[*h].recompute_mass_properties_from_colliders(&cols);
+        }
+        let dt = cfg.physics.dt_s;
+        let actuators: Vec<JointActuator> = Joint::ALL
+            .iter()
+            .map(|j| {
+                let mut effects = cfg.effects_for(*j);
+                if effects.velocity_limit.is_none() && cfg.actuator.velocity_limit_from_urdf {
+                    let v = desc.spec(*j).velocity;
+                    effects.velocity_limit =
+                        Some(crate::effects::VelocityLimit { enabled: true, v_pos_rad_s: v, v_neg_rad_s: v });
+                }
+                JointActuator::new(&effects, dt, cfg.physics.control_dt_s)
+            })
+            .collect();
+        let mut stand = [0.0; NUM_JOINTS];
+        for j in Joint::ALL {
+            stand[j.index()] = cfg.stand_angle(j);
+        }
+        stand[Joint::RHipYawPitch.index()] = stand[Joint::LHipYawPitch.index()];
+        let mut world = World {
+            cfg: cfg.clone(),
+            desc,
+            params,
+            gravity: Vector::new(0.0, 0.0, -cfg.physics.gravity_m_s2 as Real),
+            pipeline: PhysicsPipeline::new(),
+            initial: sets.clone(),
+            sets,
+            robot,
+            ground,
+            ball,
+            ball_start,
+            actuators,
+            stand,
+            targets: stand,
+            commands: stand,
+            servos_on: true,
+            suspended: false,
+            step_index: 0,
+            rng: ChaCha8Rng::seed_from_u64(0),
+            sensors: Sensors::default(),
+            prev_origin_vel: Vector3::zeros(),
+            ball_still_s: 0.0,
+            ball_rest: None,
+            ball_on_ground: true,
+        };
+        world.reset(0);
+        Ok(world)
+    }
+
+    fn ball_start_position(robot: &RobotHandles, sets: &Sets, cfg: &WorldConfig) -> Vector3<f64> {
+        let sole = &sets.colliders[robot.soles[1]];
+        let foot = iso(sets.bodies[robot.feet[1]].position());
+        let local = iso(sole.position_wrt_parent().unwrap_or(&Pose::IDENTITY));
+        let half = sole.shape().as_cuboid().expect("sole box").half_extents;
+        let centre = foot * local * nalgebra::Point3::origin();
+        let toe = foot * local * nalgebra::Point3::new(half.x as f64, 0.0, 0.0);
+        let r = 0.5 * cfg.ball.diameter_m;
+        Vector3::new(toe.x + cfg.ball.gap_to_toe_m + r, centre.y + cfg.ball.lateral_offset_m, r)
+    }
+
+    /// Back to the initial state (stand pose, ball at its start, empty delay lines); `seed` seeds
+    /// the sensor noise.
+    pub fn reset(&mut self, seed: u64) {
+        self.sets.clone_from(&self.initial);
+        self.rng = ChaCha8Rng::seed_from_u64(seed);
+        for (a, q) in self.actuators.iter_mut().zip(self.stand.iter()) {
+            a.reset(*q);
+        }
+        self.targets = self.stand;
+        self.commands = self.stand;
+        self.servos_on = true;
+        self.suspended = false;
+        self.step_index = 0;
+        self.prev_origin_vel = Vector3::zeros();
+        self.ball_still_s = 0.0;
+        self.ball_rest = None;
+        self.ball_on_ground = true;
+        self.apply_friction_effects();
+        self.sensors = Sensors::default();
+        self.read_sensors(self.cfg.physics.control_dt_s);
+        self.sensors.accel = Vector3::new(0.0, 0.0, self.cfg.physics.gravity_m_s2);
+        self.sensors.torso_accel_world = Vector3::zeros();
+    }
+
+    fn apply_friction_effects(&mut self) {
+        let mb = self.sets.multibodies.get_multibody_mut(self.robot.multibody).expect("robot");
+        for j in Joint::ALL {
+            if let Some(id) = self.robot.joint_link[j.index()] {
+                let dof = mb.link(id).expect("link").assembly_id();
+                mb.frictions_mut()[dof] = self.actuators[j.index()].friction_torque as Real;
+            }
+        }
+    }
+
+    /// Hangs the robot up (torso fixed in place, as on a stand for motor identification) or lets
+    /// it go again.
+    pub fn set_suspended(&mut self, on: bool) {
+        let ty = if on { RigidBodyType::Fixed } else { RigidBodyType::Dynamic };
+        let s = &mut self.sets;
+        s.bodies[self.robot.torso].set_body_type(ty, true);
+        if !on {
+            s.bodies[self.robot.torso].set_linvel(Vector::ZERO, true);
+            s.bodies[self.robot.torso].set_angvel(Vector::ZERO, true);
+        }
+        let mb = s.multibodies.get_multibody_mut(self.robot.multibody).expect("robot");
+        mb.forward_kinematics(&s.bodies, true);
+        self.suspended = on;
+    }
+
+    /// Whether the torso is held fixed.
+    pub fn is_suspended(&self) -> bool {
+        self.suspended
+    }
+
+    /// Makes RHipYawPitch equal LHipYawPitch exactly (position and velocity, both to their
+    /// mean). Rapier enforces the coupling at velocity level only, so under large loads the two
+    /// drift apart by up to a few 0.01 rad; one motor drives both on the real robot.
+    fn project_hip_coupling(&mut self) {
+        let (Some(l), Some(r)) = (
+            self.robot.joint_link[Joint::LHipYawPitch.index()],
+            self.robot.joint_link[Joint::RHipYawPitch.index()],
+        ) else {
+            return;
+        };
+        let s = &mut self.sets;
+        let mb = s.multibodies.get_multibody_mut(self.robot.multibody).expect("robot");
+        let (ql, dl) = { let k = mb.link(l).expect("link"); (k.joint().coords()[3], k.assembly_id()) };
+        let (qr, dr) = { let k = mb.link(r).expect("link"); (k.joint().coords()[3], k.assembly_id()) };
+        if ql == qr {
+            return;
+        }
+        let mean = 0.5 * (ql + qr);
+        let mut disp = vec![0.0 as Real; mb.ndofs()];
+        disp[dl] = mean - ql;
+        disp[dr] = mean - qr;
+        mb.apply_displacements(&disp);
+        let mut v = mb.generalized_velocity_mut();
+        let vm = 0.5 * (v[dl] + v[dr]);
+        v[dl] = vm;
+        v[dr] = vm;
+        mb.forward_kinematics(&s.bodies, false);
+        mb.update_rigid_bodies(&mut s.bodies, false);
+    }
+
+    /// The config this world was built from.
+    pub fn config(&self) -> &WorldConfig {
+        &self.cfg
+    }
+
+    /// The robot description (joint limits, masses).
+    pub fn description(&self) -> &RobotDescription {
+        &self.desc
+    }
+
+    /// The stand pose, rad.
+    pub fn stand_pose(&self) -> &JointArray {
+        &self.stand
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.step_index as f64 * self.cfg.physics.dt_s
+    }
+
+    /// Physics steps taken since the last reset.
+    pub fn physics_steps(&self) -> u64 {
+        self.step_index
+    }
+
+    /// Switches all servos on or off (off: no torque at all).
+    pub fn set_servos_enabled(&mut self, on: bool) {
+        self.servos_on = on;
+    }
+
+    /// The latest sensor reading.
+    pub fn sensors(&self) -> &Sensors {
+        &self.sensors
+    }
+
+    /// The last commands given, rad.
+    pub fn commands(&self) -> &JointArray {
+        &self.commands
+    }
+
+    /// The servo targets after the command effects, rad.
+    pub fn servo_targets(&self) -> &JointArray {
+        &self.targets
+    }
+
+    /// Whether the joint is a hinge of this model (arms and head are merged in the legs model).
+    pub fn is_simulated(&self, j: Joint) -> bool {
+        self.desc.simulated[j.index()]
+    }
+
+    /// One controller cycle: send `command` (rad per joint; entries of joints that are not
+    /// simulated, and RHipYawPitch, are ignored), run the physics for one cycle, read sensors.
+    pub fn control_step(&mut self, command: &JointArray) -> Result<()> {
+        if let Some(i) = command.iter().position(|c| !c.is_finite()) {
+            return Err(SimError::InvalidInput(format!("command for {} is {}", Joint::ALL[i].name(), command[i])));
+        }
+        let mut cmd = *command;
+        cmd[Joint::RHipYawPitch.index()] = cmd[Joint::LHipYawPitch.index()];
+        for j in Joint::ALL {
+            let spec = self.desc.spec(j);
+            cmd[j.index()] = cmd[j.index()].clamp(spec.lower, spec.upper);
+        }
+        self.commands = cmd;
+        for (a, u) in self.actuators.iter_mut().zip(cmd.iter()) {
+            a.command(self.step_index, *u);
+        }
+        let n = self.cfg.steps_per_cycle();
+        for _ in 0..n {
+            self.physics_step()?;
+        }
+        self.read_sensors(self.cfg.physics.control_dt_s);
+        Ok(())
+    }
+
+    fn physics_step(&mut self) -> Result<()> {
+        let dt = self.cfg.physics.dt_s;
+        let mb = self.sets.multibodies.get_multibody_mut(self.robot.multibody).expect("robot");
+        for j in Joint::ALL {
+            let target = self.actuators[j.index()].servo_target(self.step_index, dt);
+            self.targets[j.index()] = target;
+            let Some(id) = self.robot.joint_link[j.index()] else { continue };
+            if j == Joint::RHipYawPitch {
+                continue;
+            }
+            let g = self.cfg.gains_for(j);
+            let (kp, kd) = if self.servos_on { (g.kp_nm_per_rad, g.kd_nms_per_rad) } else { (0.0, 0.0) };
+            let link = mb.link_mut(id).expect("link");
+            link.joint.data.set_motor_position(JointAxis::AngX, target as Real, kp as Real, kd as Real);
+        }
+        let s = &mut self.sets;
+        self.pipeline.step(
+            self.gravity,
+            &self.params,
+            &mut s.islands,
+            &mut s.broad_phase,
+            &mut s.narrow_phase,
+            &mut s.bodies,
+            &mut s.colliders,
+            &mut s.impulse_joints,
+            &mut s.multibodies,
+            &mut s.soft_bodies,
+            &mut s.ccd,
+            &(),
+            &(),
+        );
+        self.step_index += 1;
+        self.project_hip_coupling();
+        self.turf_on_ball(dt);
+        self.check_blow_up()
+    }
+
+    /// Rolling resistance and viscous drag of the turf, applied as a velocity change to a ball
+    /// that touches the ground: the rolling state (v and ω = ẑ×v/r together) slows by
+    /// c_rr·g·dt, then by the factor exp(−c_v·dt). A ball slower than one step's deceleration
+    /// stops.
+    fn turf_on_ball(&mut self, dt: f64) {
+        let r = 0.5 * self.cfg.ball.diameter_m;
+        let g = self.cfg.physics.gravity_m_s2;
+        let ball = &mut self.sets.bodies[self.ball];
+        let p = v3(ball.translation());
+        let v = v3(ball.linvel());
+        let w = v3(ball.angvel());
+        self.ball_on_ground = p.z - r < TOUCH_DISTANCE;
+        if self.ball_on_ground {
+            let vh = Vector3::new(v.x, v.y, 0.0);
+            let speed = vh.norm();
+            let decel = self.cfg.turf.rolling_resistance * g * dt;
+            let (new_vh, new_w) = if speed <= decel {
+                (Vector3::zeros(), Vector3::zeros())
+            } else {
+                let factor = (speed - decel) / speed * (-self.cfg.turf.viscous_drag_per_s * dt).exp();
+                let dv = vh * (factor - 1.0);
+                let dw = Vector3::z().cross(&dv) / r;
+                (vh + dv, w + dw)
+            };
+            ball.set_linvel(Vector::new(new_vh.x as Real, new_vh.y as Real, v.z as Real), false);
+            ball.set_angvel(Vector::new(new_w.x as Real, new_w.y as Real, new_w.z as Real), false);
+        }
+        let speed = v3(ball.linvel()).norm();
+        if speed < self.cfg.ball.rest_speed_m_s && self.ball_on_ground {
+            self.ball_still_s += dt;
+            if self.ball_still_s >= self.cfg.ball.rest_time_s && self.ball_rest.is_none() {
+                self.ball_rest = Some((p, self.time()));
+            }
+        } else {
+            self.ball_still_s = 0.0;
+            self.ball_rest = None;
+        }
+    }
+
+    fn check_blow_up(&self) -> Result<()> {
+        let t = self.time();
+        let check = |h: RigidBodyHandle, name: &str| -> Result<()> {
+            let b = &self.sets.bodies[h];
+            let v = v3(b.linvel());
+            let w = v3(b.angvel());
+            let p = v3(b.translation());
+            if !(v.iter().chain(w.iter()).chain(p.iter()).all(|x| x.is_finite())) {
+                return Err(SimError::BlowUp { time_s: t, what: format!("{name} has a non-finite state") });
+            }
+            if v.norm() > ABSURD_SPEED || w.norm() > ABSURD_SPIN || p.norm() > 1e3 {
+                return Err(SimError::BlowUp {
+                    time_s: t,
+                    what: format!("{name} moves absurdly: |v| = {:.1} m/s, |ω| = {:.1} rad/s", v.norm(), w.norm()),
+                });
+            }
+            Ok(())
+        };
+        for (h, name) in self.robot.link_bodies.iter().zip(self.robot.link_names.iter()) {
+            check(*h, name)?;
+        }
+        check(self.ball, "ball")
+    }
+
+    fn read_sensors(&mut self, dt: f64) {
+        let q = self.true_joint_angles();
+        for j in Joint::ALL {
+            let a = &self.actuators[j.index()];
+            let gauss: f64 = if a.has_noise() { StandardNormal.sample(&mut self.rng) } else { 0.0 };
+            self.sensors.joint_angles[j.index()] = a.read(q[j.index()], gauss);
+        }
+        let torso = &self.sets.bodies[self.robot.torso];
+        let pose = iso(torso.position());
+        let w_world = v3(torso.angvel());
+        let origin = pose.translation.vector;
+        let v_origin = v3(torso.linvel()) + w_world.cross(&(origin - v3(torso.center_of_mass())));
+        let a_world = (v_origin - self.prev_origin_vel) / dt;
+        self.prev_origin_vel = v_origin;
+        let rot_inv = pose.rotation.inverse();
+        let gz = Vector3::new(0.0, 0.0, self.cfg.physics.gravity_m_s2);
+        let imu = &self.cfg.imu;
+        let mut noise = |s: f64| -> Vector3<f64> {
+            if s > 0.0 {
+                Vector3::from_fn(|_, _| {
+                    let g: f64 = StandardNormal.sample(&mut self.rng);
+                    s * g
+                })
+            } else {
+                Vector3::zeros()
+            }
+        };
+        let (gyro_n, accel_n, angle_n) = (noise(imu.gyro_noise_rad_s), noise(imu.accel_noise_m_s2), noise(imu.angle_noise_rad));
+        let (r, p, y) = pose.rotation.euler_angles();
+        self.sensors.time_s = self.time();
+        self.sensors.torso_rpy = Vector3::new(r, p, y) + angle_n;
+        self.sensors.gyro = rot_inv * w_world + gyro_n;
+        self.sensors.accel = rot_inv * (a_world + gz) + accel_n;
+        self.sensors.torso_accel_world = a_world;
+    }
+
+    /// True joint angles, rad (joints that are not simulated report their fixed stand angle).
+    pub fn true_joint_angles(&self) -> JointArray {
+        let mb = self.sets.multibodies.get_multibody(self.robot.multibody).expect("robot");
+        let mut q = self.stand;
+        for j in Joint::ALL {
+            if let Some(id) = self.robot.joint_link[j.index()] {
+                q[j.index()] = mb.link(id).expect("link").joint().coords()[3] as f64;
+            }
+        }
+        q
+    }
+
+    /// True joint velocities, rad/s.
+    pub fn joint_velocities(&self) -> JointArray {
+        let mb = self.sets.multibodies.get_multibody(self.robot.multibody).expect("robot");
+        let v = mb.generalized_velocity();
+        let mut out = [0.0; NUM_JOINTS];
+        for j in Joint::ALL {
+            if let Some(id) = self.robot.joint_link[j.index()] {
+                out[j.index()] = v[mb.link(id).expect("link").assembly_id()] as f64;
+            }
+        }
+        out
+    }
+
+    /// The servo torques of the last step, N·m: kp·(target − q) − kd·q̇, clipped to the limit
+    /// (Rapier does not report multibody motor torques, so this is the servo law's own value).
+    pub fn servo_torques(&self) -> JointArray {
+        let q = self.true_joint_angles();
+        let qd = self.joint_velocities();
+        let mut tau = [0.0; NUM_JOINTS];
+        if !self.servos_on {
+            return tau;
+        }
+        for j in Joint::ALL {
+            if !self.is_simulated(j) || j == Joint::RHipYawPitch {
+                continue;
+            }
+            let g = self.cfg.gains_for(j);
+            let limit = g.torque_limit_factor * self.desc.spec(j).effort;
+            let i = j.index();
+            tau[i] = (g.kp_nm_per_rad * (self.targets[i] - q[i]) - g.kd_nms_per_rad * qd[i]).clamp(-limit, limit);
+        }
+        tau
+    }
+
+    /// Whole-robot centre of mass in the world frame, m.
+    pub fn com(&self) -> Vector3<f64> {
+        let mut sum = Vector3::zeros();
+        let mut mass = 0.0;
+        for h in &self.robot.link_bodies {
+            let b = &self.sets.bodies[*h];
+            let m = b.mass() as f64;
+            sum += v3(b.center_of_mass()) * m;
+            mass += m;
+        }
+        if mass > 0.0 {
+            sum / mass
+        } else {
+            sum
+        }
+    }
+
+    /// Total robot mass as simulated, kg.
+    pub fn robot_mass(&self) -> f64 {
+        self.robot.link_bodies.iter().map(|h| self.sets.bodies[*h].mass() as f64).sum()
+    }
+
+    /// Pose of the torso frame in the world.
+    pub fn torso_pose(&self) -> Isometry3<f64> {
+        iso(self.sets.bodies[self.robot.torso].position())
+    }
+
+    /// Pose of a link frame in the world, by link name.
+    pub fn link_pose(&self, name: &str) -> Option<Isometry3<f64>> {
+        self.robot.bodies.get(name).map(|h| iso(self.sets.bodies[*h].position()))
+    }
+
+    /// Pose of each sole's box centre in the world (left, right).
+    pub fn sole_poses(&self) -> [Isometry3<f64>; 2] {
+        // from the body pose: collider poses are only refreshed by a physics step
+        [0, 1].map(|i| {
+            let c = &self.sets.colliders[self.robot.soles[i]];
+            iso(self.sets.bodies[self.robot.feet[i]].position()) * iso(c.position_wrt_parent().unwrap_or(&Pose::IDENTITY))
+        })
+    }
+
+    /// Angle between the torso's z axis and the vertical, rad.
+    pub fn torso_tilt(&self) -> f64 {
+        let z = self.torso_pose().rotation * Vector3::z();
+        z.z.clamp(-1.0, 1.0).acos()
+    }
+
+    fn touching(&self, pair: &ContactPair) -> bool {
+        pair.manifolds().iter().any(|m| m.points.iter().any(|p| (p.dist as f64) < TOUCH_DISTANCE))
+    }
+
+    /// Whether each sole (left, right) touches the ground.
+    pub fn foot_contacts(&self) -> [bool; 2] {
+        [0, 1].map(|i| {
+            self.sets
+                .narrow_phase
+                .contact_pair(self.robot.soles[i], self.ground)
+                .is_some_and(|p| self.touching(p))
+        })
+    }
+
+    /// The first robot link other than the soles that touches the ground, if any.
+    pub fn non_sole_ground_contact(&self) -> Option<String> {
+        for pair in self.sets.narrow_phase.contact_pairs_with(self.ground) {
+            let other = if pair.collider1 == self.ground { pair.collider2 } else { pair.collider1 };
+            if self.robot.soles.contains(&other) {
+                continue;
+            }
+            if let Some(link) = self.robot.colliders.get(&other) {
+                if self.touching(pair) {
+                    return Some(self.robot.link_names[*link].clone());
+                }
+            }
+        }
+        None
+    }
+
+    /// Ground contact points and normal forces under each sole over the last step: (world point, N).
+    pub fn sole_contact_forces(&self) -> Vec<(Vector3<f64>, f64)> {
+        let mut out = Vec::new();
+        let dt = self.cfg.physics.dt_s;
+        for sole in self.robot.soles {
+            let Some(pair) = self.sets.narrow_phase.contact_pair(sole, self.ground) else { continue };
+            let sole_first = pair.collider1 == sole;
+            let pose = self.sets.colliders[sole].position();
+            for m in pair.manifolds() {
+                for pt in &m.points {
+                    let local = if sole_first { pt.local_p1 } else { pt.local_p2 };
+                    let p = v3(*pose * local);
+                    let f = pt.data.impulse as f64 / dt;
+                    if f > 0.0 {
+                        out.push((p, f));
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Whether the robot has fallen, and why.
+    pub fn fallen(&self) -> Option<Fall> {
+        let tilt = self.torso_tilt().to_degrees();
+        if tilt > self.cfg.robot.fall_tilt_deg {
+            return Some(Fall::Tilt(tilt));
+        }
+        self.non_sole_ground_contact().map(Fall::Touch)
+    }
+
+    /// Ball centre, m.
+    pub fn ball_position(&self) -> Vector3<f64> {
+        v3(self.sets.bodies[self.ball].translation())
+    }
+
+    /// Ball velocity, m/s.
+    pub fn ball_velocity(&self) -> Vector3<f64> {
+        v3(self.sets.bodies[self.ball].linvel())
+    }
+
+    /// Where the ball starts after a reset.
+    pub fn ball_start(&self) -> Vector3<f64> {
+        self.ball_start
+    }
+
+    /// Puts the ball at `position` with linear velocity `velocity`, rolling without slip
+    /// (ω = ẑ×v/r) when `rolling` is set, else without spin.
+    pub fn set_ball(&mut self, position: Vector3<f64>, velocity: Vector3<f64>, rolling: bool) -> Result<()> {
+        if !(position.iter().chain(velocity.iter()).all(|x| x.is_finite())) {
+            return Err(SimError::InvalidInput("ball position and velocity must be finite".into()));
+        }
+        let r = 0.5 * self.cfg.ball.diameter_m;
+        let w = if rolling { Vector3::z().cross(&velocity) / r } else { Vector3::zeros() };
+        let b = &mut self.sets.bodies[self.ball];
+        b.set_translation(Vector::new(position.x as Real, position.y as Real, position.z as Real), true);
+        b.set_linvel(Vector::new(velocity.x as Real, velocity.y as Real, velocity.z as Real), true);
+        b.set_angvel(Vector::new(w.x as Real, w.y as Real, w.z as Real), true);
+        self.ball_still_s = 0.0;
+        self.ball_rest = None;
+        Ok(())
+    }
+
+    /// Where and when the ball came to rest (speed below the rest speed for the rest time).
+    pub fn ball_rest(&self) -> Option<(Vector3<f64>, f64)> {
+        self.ball_rest
+    }
+
+    /// Moves the robot far from the ball's path (for ball-only runs): removes nothing, just keeps
+    /// the servos on; the ball is placed by the caller.
+    pub fn robot_foot_positions(&self) -> [Vector3<f64>; 2] {
+        self.sole_poses().map(|p| p.translation.vector)
+    }
+}

@@ -1,0 +1,192 @@
+//! `nao-kick`: the command line of the NAO kick simulation and optimisation environment.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use nao_kick_sim::io::write_atomic;
+use nao_kick_sim::scenarios::{roll_ball, run_stand, run_swing};
+use nao_kick_sim::trace::Trace;
+use nao_kick_sim::{World, WorldConfig};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(name = "nao-kick", version, about = "NAO kick motions with DMPs: simulation, balance, black-box optimisation")]
+struct Cli {
+    /// World config (TOML); the embedded configs/world.toml when absent.
+    #[arg(long, global = true)]
+    world: Option<PathBuf>,
+    /// Override the robot model of the world config: `legs` (arms and head merged) or `full`.
+    #[arg(long, global = true)]
+    model: Option<String>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Hold the stand pose and write trace.csv and summary.json.
+    Stand {
+        /// Simulated seconds.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Output folder.
+        #[arg(long, default_value = "runs/stand")]
+        out: PathBuf,
+        /// Switch the servos off (the robot should fall).
+        #[arg(long)]
+        no_servos: bool,
+    },
+    /// Roll the ball alone from in front of the robot and report where it rests.
+    Ball {
+        /// Launch speed, m/s (the ball starts rolling without slip).
+        #[arg(long, default_value_t = 3.0)]
+        speed: f64,
+        /// Output folder for summary.json.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Measure the simulation's speed on one core.
+    Bench {
+        /// Print one JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Repetitions of each measurement (the median is reported).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
+    },
+}
+
+fn load_world_config(path: &Option<PathBuf>) -> Result<WorldConfig> {
+    Ok(match path {
+        Some(p) => WorldConfig::from_file(p)?,
+        None => WorldConfig::embedded(),
+    })
+}
+
+fn write_json(path: &Path, value: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(value)? + "\n";
+    write_atomic(path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    let mut cfg = load_world_config(&cli.world)?;
+    match cli.model.as_deref() {
+        None => {}
+        Some("legs") => cfg.robot.model = nao_kick_sim::config::ModelKind::Legs,
+        Some("full") => cfg.robot.model = nao_kick_sim::config::ModelKind::Full,
+        Some(other) => bail!("--model must be `legs` or `full`, got `{other}`"),
+    }
+    match cli.command {
+        Command::Stand { seconds, out, no_servos } => {
+            if !(seconds.is_finite() && seconds > 0.0) {
+                bail!("--seconds must be a positive number, got {seconds}");
+            }
+            let mut world = World::new(&cfg)?;
+            world.set_servos_enabled(!no_servos);
+            let mut trace = Trace::new();
+            let s = run_stand(&mut world, seconds, Some(&mut trace), false)?;
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            write_atomic(&out.join("world.toml"), toml_of(&cfg)?.as_bytes())?;
+            write_atomic(&out.join("trace.csv"), trace.as_str().as_bytes())?;
+            let mut summary = serde_json::to_value(&s)?;
+            summary["servos"] = json!(!no_servos);
+            summary["model"] = json!(cfg.robot.model);
+            write_json(&out.join("summary.json"), &summary)?;
+            println!(
+                "stand {:.1} s: fell={} max tilt {:.2}° foot slip {:.2} mm, {:.1}× real time -> {}",
+                s.sim_seconds,
+                s.fell,
+                s.max_torso_tilt_deg,
+                s.max_foot_slip_m * 1e3,
+                s.real_time_factor,
+                out.display()
+            );
+            if let Some(r) = &s.fall_reason {
+                println!("fall at {:.2} s: {r}", s.fall_time_s.unwrap_or(0.0));
+            }
+        }
+        Command::Ball { speed, out } => {
+            if !(speed.is_finite() && speed > 0.0 && speed < 20.0) {
+                bail!("--speed must be in (0, 20) m/s, got {speed}");
+            }
+            let mut world = World::new(&cfg)?;
+            let s = roll_ball(&mut world, speed, 30.0)?;
+            println!(
+                "ball at {:.2} m/s rests after {:.3} m in {:.2} s{}",
+                speed,
+                s.rest_distance_m,
+                s.rest_time_s,
+                if s.came_to_rest { "" } else { " (still rolling at the time limit)" }
+            );
+            if let Some(out) = out {
+                write_json(&out.join("summary.json"), &serde_json::to_value(&s)?)?;
+            }
+        }
+        Command::Bench { json: as_json, repeats } => bench(&cfg, as_json, repeats.max(1))?,
+    }
+    Ok(())
+}
+
+fn toml_of(cfg: &WorldConfig) -> Result<String> {
+    Ok(toml::to_string_pretty(cfg)?)
+}
+
+fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
+    let mut world = World::new(cfg)?;
+    let steps_per_s = 1.0 / cfg.physics.dt_s;
+    let mut stand = Vec::new();
+    for _ in 0..repeats {
+        world.reset(0);
+        let s = run_stand(&mut world, 10.0, None, false)?;
+        stand.push(s.real_time_factor);
+    }
+    let mut swing = Vec::new();
+    for _ in 0..repeats {
+        world.reset(0);
+        let (sim, wall, _) = run_swing(&mut world, 3.0)?;
+        swing.push(sim / wall);
+    }
+    let mut resets = Vec::new();
+    for _ in 0..repeats {
+        let n = 200;
+        let t0 = Instant::now();
+        for i in 0..n {
+            world.reset(i);
+        }
+        resets.push(t0.elapsed().as_secs_f64() / n as f64 * 1e6);
+    }
+    let t0 = Instant::now();
+    let _fresh = World::new(cfg)?;
+    let build_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let (stand_rtf, swing_rtf, reset_us) = (median(stand), median(swing), median(resets));
+    let out = json!({
+        "model": cfg.robot.model,
+        "dt_s": cfg.physics.dt_s,
+        "substeps": cfg.physics.substeps,
+        "stand_rtf": stand_rtf,
+        "stand_steps_per_s": stand_rtf * steps_per_s,
+        "swing_rtf": swing_rtf,
+        "swing_steps_per_s": swing_rtf * steps_per_s,
+        "reset_us": reset_us,
+        "build_world_ms": build_ms,
+        "repeats": repeats,
+        "threads": 1,
+    });
+    if as_json {
+        println!("{}", serde_json::to_string(&out)?);
+    } else {
+        println!("model {:?}, dt {} s, {} substep(s), one core, median of {repeats}", cfg.robot.model, cfg.physics.dt_s, cfg.physics.substeps);
+        println!("  stand (10 s):            {:7.1}× real time  ({:.0} steps/s)", stand_rtf, stand_rtf * steps_per_s);
+        println!("  leg swing near ball (3 s): {:5.1}× real time  ({:.0} steps/s)", swing_rtf, swing_rtf * steps_per_s);
+        println!("  reset from snapshot:     {:7.1} µs", reset_us);
+        println!("  build world from config: {:7.1} ms", build_ms);
+    }
+    Ok(())
+}

@@ -1,0 +1,300 @@
+//! Integration tests of the simulated NAO (issue: robot, delayed actuators, ball, turf, world).
+
+use nalgebra::{Point3, Vector3};
+use nao_kick_sim::config::{ConfigSource, ModelKind, DEFAULT_WORLD_TOML};
+use nao_kick_sim::scenarios::{roll_ball, run_stand, run_swing};
+use nao_kick_sim::trace::Trace;
+use nao_kick_sim::{Joint, World, WorldConfig};
+use std::path::PathBuf;
+
+fn shared() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/reference")
+}
+
+#[test]
+fn robot_stands_ten_seconds_upright_on_its_soles() {
+    let mut w = World::new(&WorldConfig::embedded()).unwrap();
+    let s = run_stand(&mut w, 10.0, None, false).unwrap();
+    assert!(!s.fell, "{:?}", s.fall_reason);
+    // tolerance: the issue's 5° bound; the measured tilt is about 1°
+    assert!(s.max_torso_tilt_deg < 5.0, "tilt {}", s.max_torso_tilt_deg);
+    assert!(s.only_soles_touched);
+    // skating shows as foot slip even when height and tilt look fine; 2 mm is a tenth of what a
+    // skating robot shows in 10 s (shared/notes/rapier-nao.md), measured ≈ 0.3 mm
+    assert!(s.max_foot_slip_m < 2e-3, "slip {}", s.max_foot_slip_m);
+}
+
+#[test]
+fn full_model_also_stands() {
+    let mut cfg = WorldConfig::embedded();
+    cfg.robot.model = ModelKind::Full;
+    let mut w = World::new(&cfg).unwrap();
+    let s = run_stand(&mut w, 10.0, None, false).unwrap();
+    assert!(!s.fell && s.max_torso_tilt_deg < 5.0 && s.only_soles_touched, "{s:?}");
+}
+
+#[test]
+fn without_servos_the_robot_falls_within_two_seconds_and_the_fall_is_detected() {
+    let mut w = World::new(&WorldConfig::embedded()).unwrap();
+    w.set_servos_enabled(false);
+    let s = run_stand(&mut w, 3.0, None, true).unwrap();
+    assert!(s.fell);
+    let t = s.fall_time_s.unwrap();
+    assert!(t < 2.0, "fell only at {t} s");
+}
+
+#[test]
+fn total_mass_and_zero_pose_com_match_the_nao_facts() {
+    let mut cfg = WorldConfig::embedded();
+    cfg.robot.model = ModelKind::Full;
+    cfg.robot.stand_pose_rad.clear();
+    let w = World::new(&cfg).unwrap();
+    // FACTS.md: 5.30535 kg; 0.1 % relative
+    assert!((w.robot_mass() - 5.30535).abs() / 5.30535 < 1e-3, "mass {}", w.robot_mass());
+    let c = w.torso_pose().inverse() * Point3::from(w.com());
+    // FACTS.md gives the zero-pose COM in the torso frame as (21.2, 0, −35.6) mm, rounded to
+    // 0.1 mm; each component must lie within that rounding (±0.05 mm, ≈ 0.1 % of the 41 mm norm).
+    let facts = Vector3::new(21.2e-3, 0.0, -35.6e-3);
+    for k in 0..3 {
+        assert!((c[k] - facts[k]).abs() <= 0.05e-3 + 1e-7, "COM {:?} vs {:?}", c, facts);
+    }
+}
+
+/// The zero-pose COM computed directly from the public V5 URDF (all joint frames are unrotated
+/// there, so it is a sum of translations); the loaded model must agree to 0.1 % of its norm.
+#[test]
+fn zero_pose_com_matches_the_reference_urdf_computed_independently() {
+    let text = std::fs::read_to_string(shared().join("nao/naoV50_nao.urdf")).unwrap();
+    let robot = rapier3d_urdf_free_parse(&text);
+    let mut cfg = WorldConfig::embedded();
+    cfg.robot.model = ModelKind::Full;
+    cfg.robot.stand_pose_rad.clear();
+    let w = World::new(&cfg).unwrap();
+    let c = w.torso_pose().inverse() * Point3::from(w.com());
+    assert!((c.coords - robot).norm() < 1e-3 * robot.norm(), "{c:?} vs {robot:?}");
+}
+
+/// Minimal URDF reading for the check above: link frame = sum of joint origins to the torso.
+fn rapier3d_urdf_free_parse(text: &str) -> Vector3<f64> {
+    fn attr(tag: &str, name: &str) -> Option<String> {
+        let key = format!("{name}=\"");
+        let start = tag.find(&key)? + key.len();
+        Some(tag[start..].split('"').next()?.to_string())
+    }
+    fn vec3(s: &str) -> Vector3<f64> {
+        let v: Vec<f64> = s.split_whitespace().map(|x| x.parse().unwrap()).collect();
+        Vector3::new(v[0], v[1], v[2])
+    }
+    let mut parent_of = std::collections::HashMap::new();
+    for block in text.split("<joint ").skip(1) {
+        let block = &block[..block.find("</joint>").unwrap_or(block.len())];
+        // `<joint` also names joints inside Gazebo transmission blocks: keep real joints only
+        let (Some(pi), Some(ci)) = (block.find("<parent"), block.find("<child")) else { continue };
+        let parent = attr(&block[pi..], "link").unwrap();
+        let child = attr(&block[ci..], "link").unwrap();
+        let origin = block.find("<origin").map(|i| vec3(&attr(&block[i..], "xyz").unwrap())).unwrap_or_default();
+        parent_of.insert(child, (parent, origin));
+    }
+    let mut sum = Vector3::zeros();
+    let mut mass = 0.0;
+    for block in text.split("<link ").skip(1) {
+        let name = attr(block, "name").unwrap();
+        let tag_end = block.find('>').unwrap();
+        if block[..tag_end].ends_with('/') {
+            continue; // <link name="..."/>: a frame without inertia
+        }
+        let body = &block[..block.find("</link>").unwrap()];
+        let Some(i) = body.find("<inertial>") else { continue };
+        let ine = &body[i..i + body[i..].find("</inertial>").unwrap()];
+        let m: f64 = attr(&ine[ine.find("<mass").unwrap()..], "value").unwrap().parse().unwrap();
+        let com = ine.find("<origin").map(|k| vec3(&attr(&ine[k..], "xyz").unwrap())).unwrap_or_default();
+        let mut p = com;
+        let mut l = name.clone();
+        while let Some((parent, o)) = parent_of.get(&l) {
+            p += o;
+            l = parent.clone();
+        }
+        if l != "base_link" && l != "torso" {
+            continue;
+        }
+        sum += p * m;
+        mass += m;
+    }
+    sum / mass
+}
+
+#[test]
+fn joint_limits_are_honoured_and_hip_yaw_pitch_joints_stay_equal() {
+    let mut w = World::new(&WorldConfig::embedded()).unwrap();
+    let mut cmd = *w.stand_pose();
+    let mut worst_coupling: f64 = 0.0;
+    for k in 0..150 {
+        // drive LHipYawPitch and a knee far past their limits, in both directions
+        let s = if (k / 50) % 2 == 0 { 1.0 } else { -1.0 };
+        cmd[Joint::LHipYawPitch.index()] = 3.0 * s;
+        cmd[Joint::RKneePitch.index()] = -3.0 * s;
+        w.control_step(&cmd).unwrap();
+        let q = w.true_joint_angles();
+        worst_coupling = worst_coupling.max((q[Joint::LHipYawPitch.index()] - q[Joint::RHipYawPitch.index()]).abs());
+        for j in Joint::ALL {
+            let spec = w.description().spec(j);
+            // commands are clipped to the limits; the servo may overshoot a little while the
+            // robot tumbles, so allow 0.02 rad (1.1°) past a limit
+            assert!(w.commands()[j.index()] >= spec.lower && w.commands()[j.index()] <= spec.upper);
+            assert!(q[j.index()] > spec.lower - 0.02 && q[j.index()] < spec.upper + 0.02, "{} at {}", j.name(), q[j.index()]);
+        }
+    }
+    assert!(worst_coupling < 1e-6, "HipYawPitch mismatch {worst_coupling}");
+}
+
+/// Ticks from a step command to the first sensor reading that differs from the pre-step reading.
+fn measured_dead_ticks(cfg: &WorldConfig, joint: Joint, step: f64, suspended: bool) -> usize {
+    let mut w = World::new(cfg).unwrap();
+    w.set_suspended(suspended);
+    let stand = *w.stand_pose();
+    for _ in 0..100 {
+        w.control_step(&stand).unwrap();
+    }
+    let before = w.sensors().joint_angles[joint.index()];
+    let mut cmd = stand;
+    let spec = w.description().spec(joint);
+    let target = stand[joint.index()] + step;
+    cmd[joint.index()] = if target < spec.upper { target } else { stand[joint.index()] - step };
+    for tick in 1..=20 {
+        w.control_step(&cmd).unwrap();
+        if w.sensors().joint_angles[joint.index()] != before {
+            return tick;
+        }
+    }
+    panic!("{} never moved", joint.name());
+}
+
+#[test]
+fn a_step_command_shows_in_the_sensors_after_the_configured_dead_time() {
+    let cfg = WorldConfig::embedded();
+    for j in Joint::LEGS {
+        if j == Joint::RHipYawPitch {
+            continue; // commanded through LHipYawPitch
+        }
+        // 10 ms ticks: 3 ticks = 30 ms. The robot hangs on a stand, as for motor identification:
+        // standing, HipYawPitch twists both planted legs and moves less than half the 0.1°
+        // sensor resolution in the first 10 ms, so its first visible change comes a tick later.
+        assert_eq!(measured_dead_ticks(&cfg, j, 0.1, true), 3, "{}", j.name());
+    }
+}
+
+#[test]
+fn a_joint_configured_with_40_ms_shows_40_ms_and_others_keep_30() {
+    let text = format!("{DEFAULT_WORLD_TOML}\n[actuator.joints.LKneePitch]\ndelay = {{ delay_s = 0.04 }}\n");
+    let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
+    assert_eq!(measured_dead_ticks(&cfg, Joint::LKneePitch, 0.1, true), 4);
+    assert_eq!(measured_dead_ticks(&cfg, Joint::RKneePitch, 0.1, true), 3);
+    // standing on the ground, the knees show the same dead time
+    assert_eq!(measured_dead_ticks(&cfg, Joint::LKneePitch, 0.1, false), 4);
+    assert_eq!(measured_dead_ticks(&cfg, Joint::RKneePitch, 0.1, false), 3);
+}
+
+#[test]
+fn ball_rolls_to_the_calibrated_distance_and_a_quarter_as_far_at_half_speed() {
+    let cfg = WorldConfig::embedded();
+    let mut w = World::new(&cfg).unwrap();
+    let fast = roll_ball(&mut w, 3.0, 30.0).unwrap();
+    assert!(fast.came_to_rest);
+    // calibrated to v²/(2·c·g) = 4.5 m; 2 % for the discrete stop and contact effects
+    let expected = 9.0 / (2.0 * cfg.turf.rolling_resistance * cfg.physics.gravity_m_s2);
+    assert!((fast.rest_distance_m - expected).abs() < 0.02 * expected, "{} vs {expected}", fast.rest_distance_m);
+    assert!((4.0..=5.0).contains(&fast.rest_distance_m));
+    w.reset(0);
+    let slow = roll_ball(&mut w, 1.5, 30.0).unwrap();
+    let ratio = slow.rest_distance_m / fast.rest_distance_m;
+    // "about a quarter": constant deceleration gives exactly 0.25; allow 0.23–0.27
+    assert!((0.23..=0.27).contains(&ratio), "ratio {ratio}");
+}
+
+fn stand_trace(cfg: &WorldConfig) -> String {
+    let mut w = World::new(cfg).unwrap();
+    let mut t = Trace::new();
+    run_stand(&mut w, 2.0, Some(&mut t), false).unwrap();
+    t.as_str().to_string()
+}
+
+#[test]
+fn same_config_gives_a_bit_identical_trace_and_reset_equals_a_fresh_world() {
+    let mut cfg = WorldConfig::embedded();
+    cfg.actuator.default.noise = Some(nao_kick_sim::effects::Noise { enabled: true, std_rad: 0.001 });
+    let a = stand_trace(&cfg);
+    let b = stand_trace(&cfg);
+    assert_eq!(a, b);
+    // a world that has run, then reset, replays the same trace
+    let mut w = World::new(&cfg).unwrap();
+    run_swing(&mut w, 1.5).unwrap();
+    w.reset(0);
+    let mut t = Trace::new();
+    run_stand(&mut w, 2.0, Some(&mut t), false).unwrap();
+    assert_eq!(t.as_str(), a);
+}
+
+#[test]
+fn leg_swing_near_the_ball_touches_it_and_stays_up() {
+    let mut w = World::new(&WorldConfig::embedded()).unwrap();
+    let (_, _, moved) = run_swing(&mut w, 3.0).unwrap();
+    assert!(moved, "the swinging foot should reach the ball");
+    assert!(w.fallen().is_none());
+}
+
+#[test]
+fn bad_world_inputs_get_errors_naming_file_and_field() {
+    let dir = tempfile::tempdir().unwrap();
+    // unknown field
+    let p = dir.path().join("w.toml");
+    std::fs::write(&p, DEFAULT_WORLD_TOML.replace("[ball]", "[ball]\nspin = 3")).unwrap();
+    let e = WorldConfig::from_file(&p).unwrap_err().to_string();
+    assert!(e.contains("w.toml") && e.contains("spin"), "{e}");
+    // NaN gain
+    std::fs::write(&p, DEFAULT_WORLD_TOML.replace("kd_nms_per_rad = 1.0", "kd_nms_per_rad = nan")).unwrap();
+    let e = WorldConfig::from_file(&p).unwrap_err().to_string();
+    assert!(e.contains("w.toml") && e.contains("servo.leg.kd_nms_per_rad"), "{e}");
+    // negative delay on one joint
+    std::fs::write(&p, format!("{DEFAULT_WORLD_TOML}\n[actuator.joints.RAnkleRoll]\ndelay = {{ delay_s = -0.02 }}\n")).unwrap();
+    let e = WorldConfig::from_file(&p).unwrap_err().to_string();
+    assert!(e.contains("actuator.joints.RAnkleRoll.delay.delay_s"), "{e}");
+    // missing URDF
+    std::fs::write(&p, DEFAULT_WORLD_TOML.replace("robot/nao_v5.urdf", "robot/none.urdf")).unwrap();
+    let cfg = WorldConfig::from_file(&p).unwrap();
+    let e = World::new(&cfg).err().unwrap().to_string();
+    assert!(e.contains("none.urdf"), "{e}");
+    // malformed URDF
+    std::fs::create_dir_all(dir.path().join("robot")).unwrap();
+    std::fs::write(dir.path().join("robot/bad.urdf"), "<robot name=\"x\"><link name=\"torso\"").unwrap();
+    std::fs::write(&p, DEFAULT_WORLD_TOML.replace("robot/nao_v5.urdf", "robot/bad.urdf")).unwrap();
+    let cfg = WorldConfig::from_file(&p).unwrap();
+    let e = World::new(&cfg).err().unwrap().to_string();
+    assert!(e.contains("bad.urdf") && e.contains("malformed"), "{e}");
+    // a URDF without a required joint
+    let urdf = nao_kick_sim::config::DEFAULT_URDF;
+    let cut = urdf.replace("name=\"LKneePitch\"", "name=\"LKnee\"");
+    std::fs::write(dir.path().join("robot/bad.urdf"), cut).unwrap();
+    let e = World::new(&cfg).err().unwrap().to_string();
+    assert!(e.contains("LKneePitch") && e.contains("missing"), "{e}");
+}
+
+#[test]
+fn a_nan_command_is_an_error_not_a_nan_state() {
+    let mut w = World::new(&WorldConfig::embedded()).unwrap();
+    let mut cmd = *w.stand_pose();
+    cmd[Joint::LKneePitch.index()] = f64::NAN;
+    let e = w.control_step(&cmd).unwrap_err().to_string();
+    assert!(e.contains("LKneePitch"), "{e}");
+    // the world is still usable
+    w.control_step(w.stand_pose().clone().as_ref().try_into().unwrap()).unwrap();
+    assert!(w.com().iter().all(|x| x.is_finite()));
+}
+
+#[test]
+fn absurd_ball_speed_is_reported_as_a_blow_up() {
+    let mut w = World::new(&WorldConfig::embedded()).unwrap();
+    let p = w.ball_start() + Vector3::new(1.0, 0.0, 0.0);
+    w.set_ball(p, Vector3::new(80.0, 0.0, 0.0), false).unwrap();
+    let e = w.control_step(&w.stand_pose().clone()).unwrap_err().to_string();
+    assert!(e.contains("blow-up") && e.contains("ball"), "{e}");
+}
