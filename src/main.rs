@@ -10,6 +10,8 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+mod dmp_cmd;
+
 #[derive(Parser)]
 #[command(name = "nao-kick", version, about = "NAO kick motions with DMPs: simulation, balance, black-box optimisation")]
 struct Cli {
@@ -45,6 +47,18 @@ enum Command {
         /// Output folder for summary.json.
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// DMP tools (imitation of a demonstration).
+    #[command(subcommand)]
+    Dmp(dmp_cmd::DmpCommand),
+    /// Plot the paper's Fig. 4 and Fig. 5 for the 2015 kick demonstration (SVG).
+    PlotDmp {
+        /// Demonstration CSV.
+        #[arg(long, default_value = "../shared/reference/kicks/judy_kick_demo_2015.csv")]
+        demo: PathBuf,
+        /// Output folder.
+        #[arg(long, default_value = "runs/plot-dmp")]
+        out: PathBuf,
     },
     /// Measure the simulation's speed on one core.
     Bench {
@@ -129,6 +143,8 @@ fn main() -> Result<()> {
                 write_json(&out.join("summary.json"), &serde_json::to_value(&s)?)?;
             }
         }
+        Command::Dmp(cmd) => dmp_cmd::run(cmd)?,
+        Command::PlotDmp { demo, out } => dmp_cmd::plot_dmp(&demo, &out)?,
         Command::Bench { json: as_json, repeats } => bench(&cfg, as_json, repeats.max(1))?,
     }
     Ok(())

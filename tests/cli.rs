@@ -68,3 +68,51 @@ fn bench_json_reports_the_stand_real_time_factor() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["stand_rtf"].as_f64().unwrap() > 1.0, "{v}");
 }
+
+#[test]
+fn dmp_imitate_writes_the_rollout_at_the_demo_times_and_the_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/kicks/judy_kick_demo_2015.csv");
+    let st = nao_kick()
+        .args(["dmp", "imitate", "--demo"])
+        .arg(&demo)
+        .args(["--goal-velocity", "1500,0,-297", "--out"])
+        .arg(dir.path())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let rollout = std::fs::read_to_string(dir.path().join("rollout.csv")).unwrap();
+    let mut lines = rollout.lines();
+    assert_eq!(lines.next().unwrap(), "t,x,y,z,vx,vy,vz");
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 97);
+    // the generalised rollout ends near the requested goal velocity (data in mm/s)
+    assert!((rows[96][4] - 1500.0).abs() < 0.05 * 1500.0, "{:?}", rows[96]);
+    let w = read_json(&dir.path().join("weights.json"));
+    assert_eq!(w["weights"].as_array().unwrap().len(), 3);
+    assert_eq!(w["weights"][0].as_array().unwrap().len(), 35);
+}
+
+#[test]
+fn dmp_imitate_rejects_a_broken_demo_with_its_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let demo = dir.path().join("d.csv");
+    std::fs::write(&demo, "t,x,y,z\n0,0,0,0\n0.01,1,0,0\n0.02,nan,0,0\n0.03,1,0,0\n0.04,1,0,0\n").unwrap();
+    let o = nao_kick().args(["dmp", "imitate", "--demo"]).arg(&demo).arg("--out").arg(dir.path().join("o")).output().unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("d.csv") && err.contains("line 4"), "{err}");
+    assert!(!dir.path().join("o").exists());
+}
+
+#[test]
+fn plot_dmp_writes_the_four_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/kicks/judy_kick_demo_2015.csv");
+    let st = nao_kick().arg("plot-dmp").arg("--demo").arg(&demo).arg("--out").arg(dir.path()).status().unwrap();
+    assert!(st.success());
+    for f in ["fig4a_goal_change.svg", "fig4b_temporal_scaling.svg", "fig5a_goal_velocity_without_A.svg", "fig5b_goal_velocity_with_A.svg"] {
+        let svg = std::fs::read_to_string(dir.path().join(f)).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("polyline"), "{f}");
+    }
+}

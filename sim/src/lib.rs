@@ -6,6 +6,7 @@ pub mod config;
 pub mod effects;
 pub mod error;
 pub mod joints;
+pub mod motion;
 pub mod io;
 pub mod robot;
 pub mod scenarios;

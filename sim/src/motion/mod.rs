@@ -1,0 +1,8 @@
+//! Motion: the DMP, the hand-crafted Bézier reference kick and (later) the kick engine.
+
+pub mod bezier;
+pub mod demo_io;
+pub mod dmp;
+pub mod quintic;
+
+pub use dmp::{Demonstration, Dmp, DmpExecution, DmpSettings, Integrator};
