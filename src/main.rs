@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 mod dmp_cmd;
+mod optim_cmd;
 
 #[derive(Parser)]
 #[command(name = "nao-kick", version, about = "NAO kick motions with DMPs: simulation, balance, black-box optimisation")]
@@ -59,6 +60,36 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "runs/plot-dmp")]
         out: PathBuf,
+    },
+    /// Run an optimiser on a BBOB test function (f1, f8, f10) over seeded runs.
+    Bbob {
+        /// sphere, rosenbrock or ellipsoid.
+        #[arg(long)]
+        function: String,
+        /// Dimension.
+        #[arg(long, default_value_t = 10)]
+        dim: usize,
+        /// Number of runs.
+        #[arg(long, default_value_t = 5)]
+        runs: usize,
+        /// Seed of the instances and runs.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Target f − f_opt.
+        #[arg(long, default_value_t = 1e-8)]
+        target: f64,
+        /// cmaes or pibb.
+        #[arg(long, default_value = "cmaes")]
+        optimizer: String,
+    },
+    /// Time one CMA-ES ask+tell iteration.
+    BenchOptim {
+        /// Dimension.
+        #[arg(long, default_value_t = 100)]
+        dim: usize,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
     },
     /// Measure the simulation's speed on one core.
     Bench {
@@ -144,6 +175,18 @@ fn main() -> Result<()> {
             }
         }
         Command::Dmp(cmd) => dmp_cmd::run(cmd)?,
+        Command::Bbob { function, dim, runs, seed, target, optimizer } => {
+            let v = optim_cmd::bbob(&function, dim, runs, seed, target, &optimizer)?;
+            println!("{}", serde_json::to_string(&v)?);
+        }
+        Command::BenchOptim { dim, json: as_json } => {
+            let v = optim_cmd::bench_optim(dim)?;
+            if as_json {
+                println!("{}", serde_json::to_string(&v)?);
+            } else {
+                println!("CMA-ES ask+tell, n = {dim}, λ = {}: {:.1} µs per iteration", v["lambda"], v["ask_tell_us"].as_f64().unwrap_or(0.0));
+            }
+        }
         Command::PlotDmp { demo, out } => dmp_cmd::plot_dmp(&demo, &out)?,
         Command::Bench { json: as_json, repeats } => bench(&cfg, as_json, repeats.max(1))?,
     }
