@@ -81,8 +81,41 @@ enum Command {
         /// cmaes or pibb.
         #[arg(long, default_value = "cmaes")]
         optimizer: String,
+        /// IPOP restarts allowed after a run stops short of the target (CMA-ES).
+        #[arg(long, default_value_t = 0)]
+        restarts: usize,
     },
-    /// Time one CMA-ES ask+tell iteration.
+    /// One optimisation run on a BBOB function through the runner, with checkpoints.
+    BbobRun {
+        /// sphere, rosenbrock or ellipsoid.
+        #[arg(long)]
+        function: String,
+        /// Dimension.
+        #[arg(long, default_value_t = 10)]
+        dim: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// cmaes or pibb.
+        #[arg(long, default_value = "cmaes")]
+        optimizer: String,
+        /// Evaluation threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Extra cost per evaluation, ms (busy wait).
+        #[arg(long, default_value_t = 0.0)]
+        slow_ms: f64,
+        /// Evaluation budget.
+        #[arg(long, default_value_t = 100000)]
+        max_evals: usize,
+        /// Checkpoint file, written after every generation.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Continue from the checkpoint.
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Time one CMA-ES ask+tell iteration, and the 2-thread speed-up on a slow objective.
     BenchOptim {
         /// Dimension.
         #[arg(long, default_value_t = 100)]
@@ -90,6 +123,9 @@ enum Command {
         /// Print JSON.
         #[arg(long)]
         json: bool,
+        /// Also measure 1 vs 2 threads on an objective costing this many ms.
+        #[arg(long)]
+        parallel_ms: Option<f64>,
     },
     /// Measure the simulation's speed on one core.
     Bench {
@@ -175,16 +211,38 @@ fn main() -> Result<()> {
             }
         }
         Command::Dmp(cmd) => dmp_cmd::run(cmd)?,
-        Command::Bbob { function, dim, runs, seed, target, optimizer } => {
-            let v = optim_cmd::bbob(&function, dim, runs, seed, target, &optimizer)?;
+        Command::Bbob { function, dim, runs, seed, target, optimizer, restarts } => {
+            let v = optim_cmd::bbob(&function, dim, runs, seed, target, &optimizer, restarts)?;
             println!("{}", serde_json::to_string(&v)?);
         }
-        Command::BenchOptim { dim, json: as_json } => {
-            let v = optim_cmd::bench_optim(dim)?;
+        Command::BbobRun { function, dim, seed, optimizer, threads, slow_ms, max_evals, checkpoint, resume } => {
+            let v = optim_cmd::bbob_run(optim_cmd::BbobRun {
+                function: &function,
+                dim,
+                seed,
+                optimizer: &optimizer,
+                threads,
+                slow_ms,
+                max_evals,
+                checkpoint: checkpoint.as_deref(),
+                resume,
+            })?;
+            println!("{}", serde_json::to_string(&v)?);
+        }
+        Command::BenchOptim { dim, json: as_json, parallel_ms } => {
+            let mut v = optim_cmd::bench_optim(dim)?;
+            if let Some(ms) = parallel_ms {
+                v["parallel"] = optim_cmd::bench_parallel(ms, 20)?;
+            }
             if as_json {
                 println!("{}", serde_json::to_string(&v)?);
             } else {
                 println!("CMA-ES ask+tell, n = {dim}, λ = {}: {:.1} µs per iteration", v["lambda"], v["ask_tell_us"].as_f64().unwrap_or(0.0));
+                if let Some(p) = v.get("parallel") {
+                    println!("slow objective ({} ms): 1 thread {:.2} s, 2 threads {:.2} s, speed-up {:.2}×, identical results: {}",
+                        p["slow_ms"], p["seconds_1thread"].as_f64().unwrap_or(0.0), p["seconds_2threads"].as_f64().unwrap_or(0.0),
+                        p["speedup"].as_f64().unwrap_or(0.0), p["identical"]);
+                }
             }
         }
         Command::PlotDmp { demo, out } => dmp_cmd::plot_dmp(&demo, &out)?,

@@ -2,39 +2,19 @@
 
 use anyhow::{bail, Result};
 use nao_kick_optim::bbob::{BbobFunction, BbobInstance};
-use nao_kick_optim::cmaes::{CmaEs, CmaOptions};
+use nao_kick_optim::cmaes::{CmaEs, CmaOptions, Restarts};
 use nao_kick_optim::seed::mix64;
 use serde_json::json;
 use std::time::Instant;
 
 /// Evaluations one run needs to reach `target`, or None.
-fn run_to_target(optimizer: &str, inst: &BbobInstance, n: usize, seed: u64, target: f64, budget: usize) -> Result<(Option<usize>, usize)> {
+fn run_to_target(optimizer: &str, inst: &BbobInstance, n: usize, seed: u64, target: f64, budget: usize, restarts: usize) -> Result<(Option<usize>, usize, usize)> {
     match optimizer {
         "cmaes" => {
+            // IPOP restarts are only used when a run stops without reaching the target
             let opts = CmaOptions { ftarget: Some(target), max_fevals: Some(budget), seed, ..Default::default() };
-            let mut es = CmaEs::new(&vec![0.0; n], 2.0, opts)?;
-            let mut evals = 0;
-            while es.stop().is_none() {
-                let xs = es.ask();
-                let mut hit = None;
-                let v: Vec<f64> = xs
-                    .iter()
-                    .enumerate()
-                    .map(|(i, x)| {
-                        let f = inst.eval(x);
-                        if f <= target && hit.is_none() {
-                            hit = Some(evals + i + 1);
-                        }
-                        f
-                    })
-                    .collect();
-                evals += v.len();
-                if hit.is_some() {
-                    return Ok((hit, evals));
-                }
-                es.tell(&v)?;
-            }
-            Ok((None, evals))
+            let r = nao_kick_optim::cmaes::minimize(|x| inst.eval(x), &vec![0.0; n], 2.0, opts, Restarts::Ipop(restarts))?;
+            Ok((if r.f <= target { Some(r.evaluations) } else { None }, r.evaluations, r.restarts))
         }
         "pibb" => {
             let mut pibb = nao_kick_optim::pibb::Pibb::new(&vec![0.0; n], 2.0, nao_kick_optim::pibb::PibbOptions { seed, ..Default::default() })?;
@@ -44,20 +24,20 @@ fn run_to_target(optimizer: &str, inst: &BbobInstance, n: usize, seed: u64, targ
                 let v: Vec<f64> = xs.iter().map(|x| inst.eval(x)).collect();
                 for (i, f) in v.iter().enumerate() {
                     if *f <= target {
-                        return Ok((Some(evals + i + 1), evals + v.len()));
+                        return Ok((Some(evals + i + 1), evals + v.len(), 0));
                     }
                 }
                 evals += v.len();
                 pibb.tell(&v)?;
             }
-            Ok((None, evals))
+            Ok((None, evals, 0))
         }
         other => bail!("--optimizer must be cmaes or pibb, got `{other}`"),
     }
 }
 
 /// Runs `runs` seeded runs of one BBOB function and returns the JSON summary.
-pub fn bbob(function: &str, dim: usize, runs: usize, seed: u64, target: f64, optimizer: &str) -> Result<serde_json::Value> {
+pub fn bbob(function: &str, dim: usize, runs: usize, seed: u64, target: f64, optimizer: &str, restarts: usize) -> Result<serde_json::Value> {
     let f = BbobFunction::from_name(function)
         .ok_or_else(|| anyhow::anyhow!("--function must be sphere, rosenbrock or ellipsoid, got `{function}`"))?;
     if dim == 0 || runs == 0 {
@@ -69,11 +49,15 @@ pub fn bbob(function: &str, dim: usize, runs: usize, seed: u64, target: f64, opt
     let budget = 2000 * dim * dim.max(10);
     let mut hits = Vec::new();
     let mut all = Vec::new();
+    let mut runs_restarted = 0;
     let t0 = Instant::now();
     for r in 0..runs {
         let inst = BbobInstance::new(f, dim, mix64(seed ^ (r as u64 + 1)));
-        let (hit, used) = run_to_target(optimizer, &inst, dim, mix64(seed.wrapping_add(1000 + r as u64)), target, budget)?;
-        all.push(json!({"run": r, "evals_to_target": hit, "evals": used}));
+        let (hit, used, restarted) = run_to_target(optimizer, &inst, dim, mix64(seed.wrapping_add(1000 + r as u64)), target, budget, restarts)?;
+        if restarted > 0 {
+            runs_restarted += 1;
+        }
+        all.push(json!({"run": r, "evals_to_target": hit, "evals": used, "restarts": restarted}));
         if let Some(h) = hit {
             hits.push(h);
         }
@@ -89,7 +73,7 @@ pub fn bbob(function: &str, dim: usize, runs: usize, seed: u64, target: f64, opt
     };
     Ok(json!({
         "function": function, "dim": dim, "optimizer": optimizer, "target": target, "seed": seed,
-        "runs": runs, "solved": hits.len(), "median_evals": median,
+        "runs": runs, "solved": hits.len(), "median_evals": median, "runs_restarted": runs_restarted, "max_restarts": restarts,
         "min_evals": sorted.first(), "max_evals": sorted.last(),
         "wall_seconds": t0.elapsed().as_secs_f64(), "per_run": all,
     }))
@@ -117,4 +101,116 @@ pub fn bench_optim(dim: usize) -> Result<serde_json::Value> {
     }
     batches.sort_by(f64::total_cmp);
     Ok(json!({"dim": dim, "lambda": es.params.lambda, "ask_tell_us": batches[2], "iterations_per_batch": iters, "batches": 5}))
+}
+
+/// Spins for about `ms` milliseconds (a stand-in for an expensive objective).
+fn busy_wait(ms: f64) {
+    if ms <= 0.0 {
+        return;
+    }
+    let t0 = Instant::now();
+    let mut x = 0u64;
+    while t0.elapsed().as_secs_f64() * 1e3 < ms {
+        x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+    }
+}
+
+/// Options of `bbob-run`.
+pub struct BbobRun<'a> {
+    pub function: &'a str,
+    pub dim: usize,
+    pub seed: u64,
+    pub optimizer: &'a str,
+    pub threads: usize,
+    pub slow_ms: f64,
+    pub max_evals: usize,
+    pub checkpoint: Option<&'a std::path::Path>,
+    pub resume: bool,
+}
+
+/// One optimisation run through the runner, with checkpoints; returns the JSON outcome.
+pub fn bbob_run(o: BbobRun) -> Result<serde_json::Value> {
+    use nao_kick_optim::eval::Evaluator;
+    use nao_kick_optim::pibb::{Pibb, PibbOptions};
+    use nao_kick_optim::runner::{run, AskTell, Checkpoint, RunLimits};
+    let f = BbobFunction::from_name(o.function).ok_or_else(|| anyhow::anyhow!("unknown function `{}`", o.function))?;
+    let inst = BbobInstance::new(f, o.dim, mix64(o.seed ^ 1));
+    let slow = o.slow_ms;
+    let objective = move |x: &[f64], _seed: u64| {
+        busy_wait(slow);
+        inst.eval(x)
+    };
+    let limits = RunLimits { max_generations: usize::MAX, max_evaluations: o.max_evals, target: Some(1e-8) };
+    let t0 = Instant::now();
+    fn go<O: AskTell>(
+        mut opt: O,
+        mut history: Vec<nao_kick_optim::runner::GenerationRecord>,
+        seed: u64,
+        threads: usize,
+        f: &(dyn Fn(&[f64], u64) -> f64 + Sync),
+        limits: RunLimits,
+        ck: Option<&std::path::Path>,
+    ) -> Result<nao_kick_optim::runner::RunOutcome> {
+        let eval = Evaluator::new(threads, seed)?;
+        Ok(run(&mut opt, &mut history, &eval, f, limits, &mut [], ck)?)
+    }
+    let outcome = match (o.optimizer, o.resume) {
+        ("cmaes", false) => {
+            let es = CmaEs::new(&vec![0.0; o.dim], 2.0, CmaOptions { seed: o.seed, ..Default::default() })?;
+            go(es, Vec::new(), o.seed, o.threads, &objective, limits, o.checkpoint)?
+        }
+        ("pibb", false) => {
+            let p = Pibb::new(&vec![0.0; o.dim], 2.0, PibbOptions { seed: o.seed, population: 40, covariance: nao_kick_optim::pibb::CovarianceUpdate::Adapt { learning_rate: 0.2 }, ..Default::default() })?;
+            go(p, Vec::new(), o.seed, o.threads, &objective, limits, o.checkpoint)?
+        }
+        (name, true) => {
+            let path = o.checkpoint.ok_or_else(|| anyhow::anyhow!("--resume needs --checkpoint FILE"))?;
+            match name {
+                "cmaes" => {
+                    let c: Checkpoint<CmaEs> = Checkpoint::load(path)?;
+                    go(c.optimizer, c.history, c.run_seed, o.threads, &objective, limits, Some(path))?
+                }
+                "pibb" => {
+                    let c: Checkpoint<Pibb> = Checkpoint::load(path)?;
+                    go(c.optimizer, c.history, c.run_seed, o.threads, &objective, limits, Some(path))?
+                }
+                other => bail!("--optimizer must be cmaes or pibb, got `{other}`"),
+            }
+        }
+        (other, _) => bail!("--optimizer must be cmaes or pibb, got `{other}`"),
+    };
+    Ok(json!({
+        "best_f": outcome.best_f, "best_x": outcome.best_x, "evaluations": outcome.evaluations,
+        "generations": outcome.generations, "stop": outcome.stop, "threads": o.threads,
+        "wall_seconds": t0.elapsed().as_secs_f64(),
+    }))
+}
+
+/// Speed-up of 2 threads over 1 on a slow objective (same results checked).
+pub fn bench_parallel(slow_ms: f64, generations: usize) -> Result<serde_json::Value> {
+    use nao_kick_optim::eval::Evaluator;
+    let inst = BbobInstance::new(BbobFunction::Ellipsoid, 10, 5);
+    let f = |x: &[f64], _s: u64| {
+        busy_wait(slow_ms);
+        inst.eval(x)
+    };
+    let mut times = Vec::new();
+    let mut results = Vec::new();
+    for threads in [1usize, 2] {
+        let eval = Evaluator::new(threads, 3)?;
+        let mut es = CmaEs::new(&[0.0; 10], 2.0, CmaOptions::default())?;
+        let t0 = Instant::now();
+        for g in 0..generations {
+            let xs = es.ask();
+            let v = eval.evaluate(g as u64, &xs, f);
+            es.tell(&v)?;
+        }
+        times.push(t0.elapsed().as_secs_f64());
+        results.push(es.mean());
+    }
+    Ok(json!({
+        "slow_ms": slow_ms, "generations": generations,
+        "seconds_1thread": times[0], "seconds_2threads": times[1],
+        "speedup": times[0] / times[1], "identical": results[0] == results[1],
+    }))
 }

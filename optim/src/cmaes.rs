@@ -274,6 +274,7 @@ pub struct CmaEs {
     pending_z: Option<DMatrix<f64>>,
     transform: Option<BoxTransform>,
     best_x: Vec<f64>,
+    #[serde(with = "crate::serde_f64")]
     best_f: f64,
     best_history: Vec<f64>,
     median_history: Vec<f64>,
@@ -392,7 +393,7 @@ impl CmaEs {
                     }
                     NanPolicy::Worst => {
                         self.nan_count += 1;
-                        *v = f64::INFINITY;
+                        *v = f64::MAX; // ranks below every finite value; stays serialisable
                     }
                 }
             }

@@ -7,7 +7,10 @@ pub mod cmaes;
 pub mod error;
 pub mod eval;
 pub mod io;
+pub mod pi2;
 pub mod pibb;
+pub mod runner;
+mod serde_f64;
 pub mod seed;
 
 pub use cmaes::{CmaEs, CmaOptions, NanPolicy, ParamSet, Params, StopReason};

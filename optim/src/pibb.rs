@@ -50,6 +50,7 @@ pub struct PibbOptions {
     /// Lower bound of each diagonal standard deviation (the exploration floor).
     pub min_std: f64,
     /// Upper bound of each diagonal standard deviation.
+    #[serde(with = "crate::serde_f64")]
     pub max_std: f64,
     /// RNG seed.
     pub seed: u64,
@@ -92,6 +93,7 @@ pub struct Pibb {
     generation: usize,
     evaluations: usize,
     best_x: Vec<f64>,
+    #[serde(with = "crate::serde_f64")]
     best_f: f64,
 }
 
@@ -166,15 +168,37 @@ impl Pibb {
     /// Updates from the costs of the last `ask` (NaN is an error).
     pub fn tell(&mut self, costs: &[f64]) -> Result<()> {
         let xs = self.pending.take().ok_or(OptimError::NoPendingAsk)?;
-        if costs.len() != xs.len() {
-            let expected = xs.len();
+        if let Err(e) = self.check_costs(xs.len(), costs) {
             self.pending = Some(xs);
+            return Err(e);
+        }
+        self.update(&xs, costs)
+    }
+
+    /// dmpbbo's `update_distribution`: updates the distribution from given samples and costs
+    /// (not necessarily drawn by `ask`).
+    pub fn update_distribution(&mut self, samples: &[Vec<f64>], costs: &[f64]) -> Result<()> {
+        self.check_costs(samples.len(), costs)?;
+        let n = self.mean.len();
+        if let Some(i) = samples.iter().position(|x| x.len() != n || x.iter().any(|v| !v.is_finite())) {
+            return Err(OptimError::InvalidArgument(format!("sample {i} must have {n} finite values")));
+        }
+        let xs: Vec<DVector<f64>> = samples.iter().map(|x| DVector::from_column_slice(x)).collect();
+        self.pending = None;
+        self.update(&xs, costs)
+    }
+
+    fn check_costs(&self, expected: usize, costs: &[f64]) -> Result<()> {
+        if costs.len() != expected {
             return Err(OptimError::WrongCount { expected, got: costs.len() });
         }
         if let Some(i) = costs.iter().position(|c| c.is_nan()) {
-            self.pending = Some(xs);
             return Err(OptimError::NanFitness { index: i, generation: self.generation });
         }
+        Ok(())
+    }
+
+    fn update(&mut self, xs: &[DVector<f64>], costs: &[f64]) -> Result<()> {
         self.evaluations += costs.len();
         let (ibest, fbest) = costs.iter().enumerate().fold((0, f64::INFINITY), |b, (i, c)| if *c < b.1 { (i, *c) } else { b });
         if fbest < self.best_f {
@@ -184,13 +208,13 @@ impl Pibb {
         let p = cost_weights(costs, self.options.eliteness);
         let old = self.mean.clone();
         let mut mean = DVector::zeros(old.len());
-        for (w, x) in p.iter().zip(&xs) {
+        for (w, x) in p.iter().zip(xs) {
             mean += x * *w;
         }
         match self.options.covariance {
             CovarianceUpdate::Adapt { learning_rate } => {
                 let mut c = DMatrix::zeros(old.len(), old.len());
-                for (w, x) in p.iter().zip(&xs) {
+                for (w, x) in p.iter().zip(xs) {
                     let d = x - &old;
                     c += &d * d.transpose() * *w;
                 }
@@ -208,24 +232,16 @@ impl Pibb {
         Ok(())
     }
 
-    /// Keeps every diagonal standard deviation within [min_std, max_std], scaling its row and
-    /// column so that the matrix stays positive semi-definite.
+    /// dmpbbo's rule: each diagonal variance is set to max_std² if above it, then to min_std² if
+    /// below it; off-diagonal entries are left as they are.
     fn clip_diagonal(&mut self) {
-        let n = self.mean.len();
-        for i in 0..n {
-            let sd = self.cov[(i, i)].max(0.0).sqrt();
-            let target = sd.clamp(self.options.min_std, self.options.max_std);
-            if sd == target {
-                continue;
+        let (lo, hi) = (self.options.min_std.powi(2), self.options.max_std.powi(2));
+        for i in 0..self.mean.len() {
+            if self.cov[(i, i)] > hi {
+                self.cov[(i, i)] = hi;
             }
-            if sd > 0.0 {
-                let s = target / sd;
-                for j in 0..n {
-                    self.cov[(i, j)] *= s;
-                    self.cov[(j, i)] *= s;
-                }
-            } else {
-                self.cov[(i, i)] = target * target;
+            if self.cov[(i, i)] < lo {
+                self.cov[(i, i)] = lo;
             }
         }
     }
