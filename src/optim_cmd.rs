@@ -194,23 +194,35 @@ pub fn bench_parallel(slow_ms: f64, generations: usize) -> Result<serde_json::Va
         busy_wait(slow_ms);
         inst.eval(x)
     };
-    let mut times = Vec::new();
-    let mut results = Vec::new();
-    for threads in [1usize, 2] {
-        let eval = Evaluator::new(threads, 3)?;
-        let mut es = CmaEs::new(&[0.0; 10], 2.0, CmaOptions::default())?;
-        let t0 = Instant::now();
-        for g in 0..generations {
-            let xs = es.ask();
-            let v = eval.evaluate(g as u64, &xs, f);
-            es.tell(&v)?;
+    // three interleaved 1-thread/2-thread pairs; the median pair is reported (the VM's timing
+    // bursts hit single measurements)
+    let mut pairs = Vec::new();
+    let mut identical = true;
+    for _ in 0..3 {
+        let mut times = Vec::new();
+        let mut results = Vec::new();
+        for threads in [1usize, 2] {
+            let eval = Evaluator::new(threads, 3)?;
+            let mut es = CmaEs::new(&[0.0; 10], 2.0, CmaOptions::default())?;
+            let t0 = Instant::now();
+            for g in 0..generations {
+                let xs = es.ask();
+                let v = eval.evaluate(g as u64, &xs, f);
+                es.tell(&v)?;
+            }
+            times.push(t0.elapsed().as_secs_f64());
+            results.push(es.mean());
         }
-        times.push(t0.elapsed().as_secs_f64());
-        results.push(es.mean());
+        identical &= results[0] == results[1];
+        pairs.push((times[0] / times[1], times[0], times[1]));
     }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (_, t1, t2) = pairs[1];
+    let times = [t1, t2];
+    let results_identical = identical;
     Ok(json!({
         "slow_ms": slow_ms, "generations": generations,
         "seconds_1thread": times[0], "seconds_2threads": times[1],
-        "speedup": times[0] / times[1], "identical": results[0] == results[1],
+        "speedup": times[0] / times[1], "identical": results_identical,
     }))
 }
