@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 mod dmp_cmd;
+mod motor_cmd;
 mod optim_cmd;
 
 #[derive(Parser)]
@@ -52,6 +53,9 @@ enum Command {
     /// DMP tools (imitation of a demonstration).
     #[command(subcommand)]
     Dmp(dmp_cmd::DmpCommand),
+    /// Motor model identification: delay experiment, PT2 fit, prediction errors.
+    #[command(subcommand)]
+    Motor(motor_cmd::MotorCommand),
     /// Plot the paper's Fig. 4 and Fig. 5 for the 2015 kick demonstration (SVG).
     PlotDmp {
         /// Demonstration CSV.
@@ -211,6 +215,7 @@ fn main() -> Result<()> {
             }
         }
         Command::Dmp(cmd) => dmp_cmd::run(cmd)?,
+        Command::Motor(cmd) => motor_cmd::run(cmd, &cfg)?,
         Command::Bbob { function, dim, runs, seed, target, optimizer, restarts } => {
             let v = optim_cmd::bbob(&function, dim, runs, seed, target, &optimizer, restarts)?;
             println!("{}", serde_json::to_string(&v)?);

@@ -116,3 +116,36 @@ fn plot_dmp_writes_the_four_figures() {
         assert!(svg.contains("<svg") && svg.contains("polyline"), "{f}");
     }
 }
+
+#[test]
+fn motor_delay_and_fit_write_the_documented_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().join("delay");
+    let st = nao_kick().args(["motor", "delay", "--simulate", "--trials", "5", "--out"]).arg(&d).status().unwrap();
+    assert!(st.success());
+    let delays = read_json(&d.join("delays.json"));
+    assert_eq!(delays["LKneePitch"]["mode_s"].as_f64().unwrap(), 0.03);
+    assert!(d.join("delay_histograms.svg").exists());
+    // the simulated recording feeds the fit, through the recorded-data format
+    let f = dir.path().join("fit");
+    let st = nao_kick().args(["motor", "fit", "--data"]).arg(d.join("data.csv")).arg("--out").arg(&f).status().unwrap();
+    assert!(st.success());
+    let p = read_json(&f.join("params.json"));
+    for k in ["T_s", "D", "v_max_rad_s", "delay_s"] {
+        assert!(p["RAnkleRoll"][k].as_f64().unwrap() > 0.0, "{k}: {p}");
+    }
+    // the written motors.toml loads back
+    let text = std::fs::read_to_string(f.join("motors.toml")).unwrap();
+    assert_eq!(nao_kick_sim::motor::model::MotorFile::parse(&text, "m").unwrap().len(), 11);
+}
+
+#[test]
+fn motor_tools_reject_a_bad_recording_with_line_and_column() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("bad.csv");
+    std::fs::write(&data, "trial,time_s,joint,command_rad,measured_rad\n0,0.00,LKneePitch,0.1,0.1\n0,0.01,LElbow,0.1,0.1\n").unwrap();
+    let o = nao_kick().args(["motor", "fit", "--data"]).arg(&data).arg("--out").arg(dir.path().join("o")).output().unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("bad.csv") && err.contains("line 3") && err.contains("joint"), "{err}");
+}

@@ -7,6 +7,7 @@ pub mod effects;
 pub mod error;
 pub mod joints;
 pub mod motion;
+pub mod motor;
 pub mod io;
 pub mod robot;
 pub mod scenarios;

@@ -268,11 +268,16 @@ impl World {
         }
     }
 
-    /// Hangs the robot up (torso fixed in place, as on a stand for motor identification) or lets
-    /// it go again.
+    /// Hangs the robot up, as on a stand for motor identification: the torso is lifted 10 cm, so
+    /// the feet swing free, and held fixed. `false` lets it go again (where it is).
     pub fn set_suspended(&mut self, on: bool) {
         let ty = if on { RigidBodyType::Fixed } else { RigidBodyType::Dynamic };
         let s = &mut self.sets;
+        if on && !self.suspended {
+            let mut pose = *s.bodies[self.robot.torso].position();
+            pose.translation.z += 0.1;
+            s.bodies[self.robot.torso].set_position(pose, true);
+        }
         s.bodies[self.robot.torso].set_body_type(ty, true);
         if !on {
             s.bodies[self.robot.torso].set_linvel(Vector::ZERO, true);
@@ -280,6 +285,7 @@ impl World {
         }
         let mb = s.multibodies.get_multibody_mut(self.robot.multibody).expect("robot");
         mb.forward_kinematics(&s.bodies, true);
+        mb.update_rigid_bodies(&mut s.bodies, true);
         self.suspended = on;
     }
 
