@@ -2,6 +2,7 @@
 //! the motor model, balance and the kick motion.
 #![warn(missing_docs)]
 
+pub mod balance;
 pub mod config;
 pub mod effects;
 pub mod error;
