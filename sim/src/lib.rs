@@ -7,6 +7,7 @@ pub mod config;
 pub mod effects;
 pub mod error;
 pub mod joints;
+pub mod kinematics;
 pub mod motion;
 pub mod motor;
 pub mod io;

@@ -48,6 +48,8 @@ pub struct JointSpec {
 pub struct RobotDescription {
     /// The URDF as parsed (after the optional merge).
     pub urdf: urdf_rs::Robot,
+    /// The URDF as parsed, before any merge (all 25 links; for kinematics).
+    pub full_urdf: urdf_rs::Robot,
     /// Joint facts for all 24 joints, from the original URDF.
     pub joints: Vec<JointSpec>,
     /// Which joints are hinges in this model.
@@ -117,6 +119,7 @@ impl RobotDescription {
             }
         }
         let total_mass = urdf.links.iter().map(|l| l.inertial.mass.value).sum();
+        let full_urdf = urdf.clone();
         let mut simulated = [true; NUM_JOINTS];
         if cfg.robot.model == ModelKind::Legs {
             let upper: Vec<Joint> = Joint::ALL.iter().copied().filter(|j| !j.is_leg()).collect();
@@ -125,7 +128,7 @@ impl RobotDescription {
                 simulated[j.index()] = false;
             }
         }
-        Ok(RobotDescription { urdf, joints, simulated, total_mass, file: file.to_string() })
+        Ok(RobotDescription { urdf, full_urdf, joints, simulated, total_mass, file: file.to_string() })
     }
 
     /// Facts of one joint.

@@ -1,0 +1,287 @@
+//! Forward kinematics, the whole-body COM and an analytic leg inverse kinematics for the NAO.
+//!
+//! All NAO joint frames are parallel to the torso frame at the zero pose, so a link's pose is the
+//! product of its joints' translations and axis rotations. The leg IK works on the ankle frame
+//! (the AnkleRoll frame, 45.19 mm above the sole) relative to the torso and respects the single
+//! HipYawPitch motor: both legs are solved for one given HipYawPitch angle.
+
+use crate::error::{Result, SimError};
+use crate::joints::{Joint, JointArray, NUM_JOINTS};
+use crate::robot::RobotDescription;
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
+use std::collections::HashMap;
+
+/// Leg side.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Side {
+    /// Left leg.
+    Left,
+    /// Right leg.
+    Right,
+}
+
+impl Side {
+    fn joints(self) -> [Joint; 6] {
+        match self {
+            Side::Left => [Joint::LHipYawPitch, Joint::LHipRoll, Joint::LHipPitch, Joint::LKneePitch, Joint::LAnklePitch, Joint::LAnkleRoll],
+            Side::Right => [Joint::RHipYawPitch, Joint::RHipRoll, Joint::RHipPitch, Joint::RKneePitch, Joint::RAnklePitch, Joint::RAnkleRoll],
+        }
+    }
+
+    /// The ankle link of this leg.
+    pub fn foot_link(self) -> &'static str {
+        match self {
+            Side::Left => crate::robot::LEFT_FOOT,
+            Side::Right => crate::robot::RIGHT_FOOT,
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+struct LinkInfo {
+    name: String,
+    parent: Option<usize>,
+    joint: Option<Joint>,
+    origin: Vector3<f64>,
+    axis: Unit<Vector3<f64>>,
+    mass: f64,
+    com: Vector3<f64>,
+}
+
+/// The kinematic tree of the full robot (all 25 links), from the URDF.
+#[derive(Clone, Debug)]
+pub struct Kinematics {
+    links: Vec<LinkInfo>,
+    index: HashMap<String, usize>,
+    mass: f64,
+    hip_offset: [Vector3<f64>; 2],
+    thigh: f64,
+    tibia: f64,
+    yaw_axis: [Unit<Vector3<f64>>; 2],
+    limits: [(f64, f64); NUM_JOINTS],
+}
+
+impl Kinematics {
+    /// Builds the tree from a robot description (uses the unmerged URDF).
+    pub fn new(desc: &RobotDescription) -> Result<Self> {
+        let urdf = &desc.full_urdf;
+        let mut links: Vec<LinkInfo> = Vec::new();
+        let mut index = HashMap::new();
+        // torso first, then children in an order where parents come first
+        let root = urdf.links.iter().find(|l| l.name == crate::robot::TORSO).ok_or_else(|| SimError::Urdf {
+            file: desc.file.clone(),
+            reason: "no torso".into(),
+        })?;
+        let ine = |l: &rapier3d_urdf::urdf_rs::Link| (l.inertial.mass.value, Vector3::from(l.inertial.origin.xyz.0));
+        let (m, c) = ine(root);
+        links.push(LinkInfo { name: root.name.clone(), parent: None, joint: None, origin: Vector3::zeros(), axis: Vector3::x_axis(), mass: m, com: c });
+        index.insert(root.name.clone(), 0);
+        let mut added = true;
+        while added {
+            added = false;
+            for j in &urdf.joints {
+                if index.contains_key(&j.child.link) {
+                    continue;
+                }
+                let Some(&p) = index.get(&j.parent.link) else { continue };
+                let child = urdf.links.iter().find(|l| l.name == j.child.link).ok_or_else(|| SimError::Urdf {
+                    file: desc.file.clone(),
+                    reason: format!("link `{}` is missing", j.child.link),
+                })?;
+                let (m, c) = ine(child);
+                index.insert(child.name.clone(), links.len());
+                links.push(LinkInfo {
+                    name: child.name.clone(),
+                    parent: Some(p),
+                    joint: Joint::from_name(&j.name),
+                    origin: Vector3::from(j.origin.xyz.0),
+                    axis: Unit::new_normalize(Vector3::from(j.axis.xyz.0)),
+                    mass: m,
+                    com: c,
+                });
+                added = true;
+            }
+        }
+        let mass = links.iter().map(|l| l.mass).sum();
+        let spec = |j: Joint| desc.spec(j);
+        let hip_offset = [spec(Joint::LHipYawPitch).origin, spec(Joint::RHipYawPitch).origin];
+        let thigh = -spec(Joint::LKneePitch).origin.z;
+        let tibia = -spec(Joint::LAnklePitch).origin.z;
+        let yaw_axis = [Unit::new_normalize(spec(Joint::LHipYawPitch).axis), Unit::new_normalize(spec(Joint::RHipYawPitch).axis)];
+        let mut limits = [(0.0, 0.0); NUM_JOINTS];
+        for j in Joint::ALL {
+            limits[j.index()] = (spec(j).lower, spec(j).upper);
+        }
+        Ok(Kinematics { links, index, mass, hip_offset, thigh, tibia, yaw_axis, limits })
+    }
+
+    /// Pose of every link in the torso frame at joint angles `q`.
+    pub fn link_poses(&self, q: &JointArray) -> Vec<Isometry3<f64>> {
+        let mut poses: Vec<Isometry3<f64>> = Vec::with_capacity(self.links.len());
+        for l in &self.links {
+            let pose = match l.parent {
+                None => Isometry3::identity(),
+                Some(p) => {
+                    let angle = l.joint.map_or(0.0, |j| q[j.index()]);
+                    poses[p]
+                        * Isometry3::from_parts(Translation3::from(l.origin), UnitQuaternion::identity())
+                        * Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&l.axis, angle))
+                }
+            };
+            poses.push(pose);
+        }
+        poses
+    }
+
+    /// Pose of one link in the torso frame.
+    pub fn link_pose(&self, q: &JointArray, name: &str) -> Option<Isometry3<f64>> {
+        let i = *self.index.get(name)?;
+        Some(self.link_poses(q)[i])
+    }
+
+    /// Whole-body centre of mass in the torso frame, m.
+    pub fn com(&self, q: &JointArray) -> Vector3<f64> {
+        let poses = self.link_poses(q);
+        let sum: Vector3<f64> = self.links.iter().zip(&poses).map(|(l, p)| (p * Point3::from(l.com)).coords * l.mass).sum();
+        sum / self.mass
+    }
+
+    /// Total mass, kg.
+    pub fn mass(&self) -> f64 {
+        self.mass
+    }
+
+    /// Ankle pose of a leg in the torso frame.
+    pub fn ankle_pose(&self, q: &JointArray, side: Side) -> Isometry3<f64> {
+        self.link_pose(q, side.foot_link()).expect("ankle links exist")
+    }
+
+    /// Thigh and tibia lengths, m.
+    pub fn leg_lengths(&self) -> (f64, f64) {
+        (self.thigh, self.tibia)
+    }
+
+    /// Leg joint angles that put the ankle frame of `side` at `target` (torso frame) with the
+    /// given HipYawPitch angle. The position is met exactly; of the orientation, roll and pitch
+    /// are met and a yaw that the fixed HipYawPitch cannot give is ignored. Errors when the
+    /// target is out of reach or an angle leaves its limits.
+    pub fn leg_ik(&self, side: Side, target: &Isometry3<f64>, hip_yaw_pitch: f64) -> Result<[f64; 6]> {
+        let si = if side == Side::Left { 0 } else { 1 };
+        let joints = side.joints();
+        if !target.translation.vector.iter().all(|v| v.is_finite()) || !hip_yaw_pitch.is_finite() {
+            return Err(SimError::InvalidInput("leg IK: non-finite target".into()));
+        }
+        // target in the frame after the HipYawPitch rotation (origin at the hip)
+        let yaw = UnitQuaternion::from_axis_angle(&self.yaw_axis[si], hip_yaw_pitch);
+        let hip = Isometry3::from_parts(Translation3::from(self.hip_offset[si]), yaw);
+        let t = hip.inverse() * target;
+        let p = t.translation.vector;
+        let (l1, l2) = (self.thigh, self.tibia);
+        let d = p.norm();
+        if d > l1 + l2 - 1e-9 || d < (l1 - l2).abs() + 1e-6 {
+            return Err(SimError::InvalidInput(format!(
+                "leg IK: the {side:?} ankle target is {:.1} mm from the hip; the leg reaches {:.1}–{:.1} mm",
+                d * 1e3,
+                (l1 - l2).abs() * 1e3,
+                (l1 + l2) * 1e3
+            )));
+        }
+        // knee from the hip–ankle distance: d² = l1² + l2² + 2 l1 l2 cos(knee)
+        let knee = ((d * d - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)).clamp(-1.0, 1.0).acos();
+        // ankle position relative to the hip after roll and pitch: R_x(roll) R_y(pitch) w = p
+        let w = Vector3::new(-l2 * knee.sin(), 0.0, -l1 - l2 * knee.cos());
+        let roll = p.y.atan2(-p.z);
+        let rho = (p.y * p.y + p.z * p.z).sqrt();
+        // R_y(pitch) w must be (p.x, 0, −rho): rotate w's (x, z) onto (p.x, −rho)
+        let pitch = (-rho).atan2(p.x) - w.z.atan2(w.x);
+        let pitch = -pitch; // rotation about +y maps (x, z) by (x c + z s, −x s + z c)
+        let upper = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), roll) * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), pitch);
+        // remaining rotation R_y(knee + ankle_pitch) R_x(ankle_roll) = upperᵀ · target rotation
+        let m = (upper.inverse() * t.rotation).to_rotation_matrix();
+        let m = m.matrix();
+        let alpha = (-m[(2, 0)]).atan2(m[(0, 0)]);
+        let ankle_roll = (-m[(1, 2)]).atan2(m[(1, 1)]);
+        let ankle_pitch = alpha - knee;
+        let q = [hip_yaw_pitch, roll, pitch, knee, ankle_pitch, ankle_roll];
+        for (j, v) in joints.iter().zip(q.iter()) {
+            let (lo, hi) = self.limits[j.index()];
+            if *v < lo - 1e-9 || *v > hi + 1e-9 {
+                return Err(SimError::InvalidInput(format!("leg IK: {} would be {:.3} rad, outside [{lo:.3}, {hi:.3}]", j.name(), v)));
+            }
+        }
+        Ok(q)
+    }
+
+    /// Writes a leg's IK solution into a full joint array.
+    pub fn set_leg(q: &mut JointArray, side: Side, angles: &[f64; 6]) {
+        for (j, v) in side.joints().iter().zip(angles) {
+            q[j.index()] = *v;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{ModelKind, WorldConfig};
+    use rand::{Rng, SeedableRng};
+
+    fn kin() -> Kinematics {
+        let mut cfg = WorldConfig::embedded();
+        cfg.robot.model = ModelKind::Full;
+        let (text, file) = cfg.urdf_text().unwrap();
+        Kinematics::new(&RobotDescription::parse(&text, &file, &cfg).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn zero_pose_geometry_matches_the_nao_dimensions() {
+        let k = kin();
+        let q = [0.0; NUM_JOINTS];
+        let a = k.ankle_pose(&q, Side::Left).translation.vector;
+        assert!((a - Vector3::new(0.0, 0.05, -0.085 - 0.1 - 0.1029)).norm() < 1e-12);
+        let c = k.com(&q);
+        // FACTS.md: (21.2, 0, −35.6) mm, rounded to 0.1 mm
+        assert!((c.x - 0.0212).abs() < 0.05e-3 && c.y.abs() < 1e-9 && (c.z + 0.0356).abs() < 0.05e-3, "{c:?}");
+    }
+
+    #[test]
+    fn leg_ik_round_trips_with_fk_over_the_workspace() {
+        let k = kin();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut worst: f64 = 0.0;
+        let mut checked = 0;
+        for _ in 0..2000 {
+            let mut q = [0.0; NUM_JOINTS];
+            let hyp: f64 = rng.random_range(-0.6..0.5);
+            for side in [Side::Left, Side::Right] {
+                for (i, j) in side.joints().iter().enumerate() {
+                    let (lo, hi) = k.limits[j.index()];
+                    q[j.index()] = if i == 0 { hyp } else { rng.random_range(lo + 0.05..hi - 0.05) };
+                }
+            }
+            q[Joint::LKneePitch.index()] = q[Joint::LKneePitch.index()].max(0.05);
+            q[Joint::RKneePitch.index()] = q[Joint::RKneePitch.index()].max(0.05);
+            for side in [Side::Left, Side::Right] {
+                let target = k.ankle_pose(&q, side);
+                let sol = k.leg_ik(side, &target, hyp).unwrap();
+                let mut q2 = q;
+                Kinematics::set_leg(&mut q2, side, &sol);
+                let got = k.ankle_pose(&q2, side);
+                worst = worst.max((got.translation.vector - target.translation.vector).norm());
+                // with the true HipYawPitch the orientation is reachable too
+                assert!(got.rotation.angle_to(&target.rotation) < 1e-6);
+                checked += 1;
+            }
+        }
+        // issue bound: 1e-6 m
+        assert!(worst < 1e-6, "worst round-trip error {worst} m over {checked} poses");
+    }
+
+    #[test]
+    fn unreachable_targets_are_reported() {
+        let k = kin();
+        let far = Isometry3::translation(0.0, 0.05, -0.5);
+        assert!(k.leg_ik(Side::Left, &far, 0.0).unwrap_err().to_string().contains("reaches"));
+        assert!(k.leg_ik(Side::Left, &Isometry3::translation(f64::NAN, 0.0, 0.0), 0.0).is_err());
+    }
+}
