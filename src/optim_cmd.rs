@@ -103,6 +103,37 @@ pub fn bench_optim(dim: usize) -> Result<serde_json::Value> {
     Ok(json!({"dim": dim, "lambda": es.params.lambda, "ask_tell_us": batches[2], "iterations_per_batch": iters, "batches": 5}))
 }
 
+/// A progress bar over evaluations with the best value so far (stderr; hidden when not a terminal).
+pub struct ProgressObserver {
+    bar: indicatif::ProgressBar,
+}
+
+impl ProgressObserver {
+    /// A bar for a budget of `total` evaluations.
+    pub fn new(total: u64) -> Self {
+        let bar = indicatif::ProgressBar::new(total);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} evals  {msg}  ETA {eta}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        ProgressObserver { bar }
+    }
+}
+
+impl nao_kick_optim::runner::Observer for ProgressObserver {
+    fn on_generation(&mut self, r: &nao_kick_optim::runner::GenerationRecord, _values: &[f64]) {
+        self.bar.set_position(r.evaluations as u64);
+        self.bar.set_message(format!("gen {}  best {:.3e}  σ {:.2e}", r.generation, r.best_so_far, r.sigma));
+    }
+}
+
+impl Drop for ProgressObserver {
+    fn drop(&mut self) {
+        self.bar.finish_and_clear();
+    }
+}
+
 /// Spins for about `ms` milliseconds (a stand-in for an expensive objective).
 fn busy_wait(ms: f64) {
     if ms <= 0.0 {
@@ -152,7 +183,8 @@ pub fn bbob_run(o: BbobRun) -> Result<serde_json::Value> {
         ck: Option<&std::path::Path>,
     ) -> Result<nao_kick_optim::runner::RunOutcome> {
         let eval = Evaluator::new(threads, seed)?;
-        Ok(run(&mut opt, &mut history, &eval, f, limits, &mut [], ck)?)
+        let mut bar = ProgressObserver::new(limits.max_evaluations as u64);
+        Ok(run(&mut opt, &mut history, &eval, f, limits, &mut [&mut bar], ck)?)
     }
     let outcome = match (o.optimizer, o.resume) {
         ("cmaes", false) => {

@@ -39,7 +39,6 @@ impl Side {
 
 #[derive(Clone, Debug)]
 struct LinkInfo {
-    name: String,
     parent: Option<usize>,
     joint: Option<Joint>,
     origin: Vector3<f64>,
@@ -74,7 +73,7 @@ impl Kinematics {
         })?;
         let ine = |l: &rapier3d_urdf::urdf_rs::Link| (l.inertial.mass.value, Vector3::from(l.inertial.origin.xyz.0));
         let (m, c) = ine(root);
-        links.push(LinkInfo { name: root.name.clone(), parent: None, joint: None, origin: Vector3::zeros(), axis: Vector3::x_axis(), mass: m, com: c });
+        links.push(LinkInfo { parent: None, joint: None, origin: Vector3::zeros(), axis: Vector3::x_axis(), mass: m, com: c });
         index.insert(root.name.clone(), 0);
         let mut added = true;
         while added {
@@ -91,7 +90,6 @@ impl Kinematics {
                 let (m, c) = ine(child);
                 index.insert(child.name.clone(), links.len());
                 links.push(LinkInfo {
-                    name: child.name.clone(),
                     parent: Some(p),
                     joint: Joint::from_name(&j.name),
                     origin: Vector3::from(j.origin.xyz.0),
@@ -210,6 +208,42 @@ impl Kinematics {
             }
         }
         Ok(q)
+    }
+
+    /// Like [`Self::leg_ik`], but a target out of reach is pulled onto the reachable sphere and
+    /// angles past a limit are clipped to it; the flag says whether anything was changed.
+    pub fn leg_ik_clamped(&self, side: Side, target: &Isometry3<f64>, hip_yaw_pitch: f64) -> Result<([f64; 6], bool)> {
+        let si = if side == Side::Left { 0 } else { 1 };
+        let yaw = UnitQuaternion::from_axis_angle(&self.yaw_axis[si], hip_yaw_pitch);
+        let hip = Isometry3::from_parts(Translation3::from(self.hip_offset[si]), yaw);
+        let mut t = *target;
+        let rel = hip.inverse() * t;
+        let d = rel.translation.vector.norm();
+        let reach = self.thigh + self.tibia - 1e-6;
+        let mut changed = false;
+        if d > reach {
+            let scaled = rel.translation.vector * (reach / d);
+            t = hip * Isometry3::from_parts(Translation3::from(scaled), rel.rotation);
+            changed = true;
+        }
+        let mut q = match self.leg_ik(side, &t, hip_yaw_pitch) {
+            Ok(q) => q,
+            Err(_) => {
+                // only a limit can fail now: solve without the limit check, then clip
+                let mut lim = self.clone();
+                lim.limits = [(-10.0, 10.0); NUM_JOINTS];
+                changed = true;
+                lim.leg_ik(side, &t, hip_yaw_pitch)?
+            }
+        };
+        for (j, v) in side.joints().iter().zip(q.iter_mut()) {
+            let (lo, hi) = self.limits[j.index()];
+            if *v < lo || *v > hi {
+                *v = v.clamp(lo, hi);
+                changed = true;
+            }
+        }
+        Ok((q, changed))
     }
 
     /// Writes a leg's IK solution into a full joint array.

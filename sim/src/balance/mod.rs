@@ -1,5 +1,6 @@
-//! Balance: the ZMP preview controller (and, to come, the ZMP estimator).
+//! Balance: the ZMP estimator and the LQR preview controller.
 
 pub mod preview;
+pub mod zmp;
 
 pub use preview::{PreviewController, PreviewGains};

@@ -151,10 +151,15 @@ impl PreviewController {
         (self.gains.c * self.x)[(0, 0)]
     }
 
-    /// One cycle: `measured_zmp` replaces the model's ZMP in the error (None: the model's own),
+    /// One cycle: `measured_zmp` replaces the model's ZMP in the error (None: the model's own), and
+    /// in Czarnetzki's form also the ZMP state itself,
     /// `reference` holds p_ref(k+1..k+N) (padded with its last value when shorter). Returns the
     /// new COM position.
     pub fn step(&mut self, measured_zmp: Option<f64>, reference: &[f64]) -> f64 {
+        // where the ZMP is a state (Czarnetzki's form), the measurement replaces it
+        if let (Some(m), true) = (measured_zmp, self.gains.c == RowVector3::new(0.0, 0.0, 1.0)) {
+            self.x[2] = m;
+        }
         let g = &self.gains;
         let p = measured_zmp.unwrap_or_else(|| self.zmp());
         let now = reference.first().copied().unwrap_or(p);

@@ -3,6 +3,8 @@
 pub mod bezier;
 pub mod demo_io;
 pub mod dmp;
+pub mod kick_engine;
+pub mod kick_run;
 pub mod quintic;
 
 pub use dmp::{Demonstration, Dmp, DmpExecution, DmpSettings, Integrator};

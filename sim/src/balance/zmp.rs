@@ -1,0 +1,148 @@
+//! ZMP estimation (eq. 3–4 of the paper) and the "true" ZMP from contact forces.
+//!
+//! Cart-table model: p = c − (c_z / g)·c̈ in the horizontal plane, with
+//! - c, the COM in the support-foot frame, from the **motor model's predicted** joint angles and
+//!   forward kinematics (initialised from the sensors at the start of the motion, then driven by
+//!   the commands only);
+//! - a tilt correction added to c: P·(γ − φ), γ the torso orientation the model expects (upright)
+//!   and φ the IMU's; P = (30, −30) mm/rad by default for (pitch → x, roll → y), i.e. the COM is
+//!   taken 30 mm further forward per radian the torso pitches forward more than expected;
+//! - c̈, the IMU's torso acceleration (world frame, gravity removed) instead of the COM's.
+
+use crate::joints::{Joint, JointArray};
+use crate::kinematics::{Kinematics, Side};
+use crate::motor::model::{advance, MotorParams, MotorState};
+use nalgebra::{Isometry3, Point3, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Settings of the estimator.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZmpEstimatorConfig {
+    /// Tilt-correction gains P (x from pitch, y from roll), m/rad (the paper's (30, −30) in mm/rad).
+    pub tilt_gain_m_per_rad: [f64; 2],
+    /// Use the motor model's predicted angles (true) or the measured ones (false).
+    pub use_motor_model: bool,
+    /// Gravity, m/s².
+    pub gravity_m_s2: f64,
+}
+
+impl Default for ZmpEstimatorConfig {
+    fn default() -> Self {
+        ZmpEstimatorConfig { tilt_gain_m_per_rad: [0.030, -0.030], use_motor_model: true, gravity_m_s2: 9.81 }
+    }
+}
+
+/// Estimates the ZMP in the support foot's ankle frame projected to the ground.
+#[derive(Clone, Debug)]
+pub struct ZmpEstimator {
+    cfg: ZmpEstimatorConfig,
+    params: BTreeMap<Joint, MotorParams>,
+    states: BTreeMap<Joint, MotorState>,
+    pending: BTreeMap<Joint, std::collections::VecDeque<f64>>,
+    angles: JointArray,
+    /// Last COM estimate (support frame), m.
+    pub com: Vector3<f64>,
+    /// Last ZMP estimate (support frame), m.
+    pub zmp: Vector2<f64>,
+}
+
+impl ZmpEstimator {
+    /// Starts from the measured angles `q0` with per-joint motor parameters.
+    pub fn new(cfg: ZmpEstimatorConfig, params: BTreeMap<Joint, MotorParams>, q0: &JointArray) -> Self {
+        let states = params.keys().map(|j| (*j, MotorState::at_rest(q0[j.index()]))).collect();
+        let pending = params
+            .iter()
+            .map(|(j, p)| {
+                let lag = ((p.delay_s - 0.01).max(0.0) / 0.01).round() as usize;
+                (*j, std::iter::repeat_n(q0[j.index()], lag).collect())
+            })
+            .collect();
+        ZmpEstimator { cfg, params, states, pending, angles: *q0, com: Vector3::zeros(), zmp: Vector2::zeros() }
+    }
+
+    /// The angles the estimator currently assumes.
+    pub fn angles(&self) -> &JointArray {
+        &self.angles
+    }
+
+    /// One cycle: the commands just sent, the measured angles, the IMU torso (roll, pitch) and
+    /// world acceleration. Returns the ZMP in the support frame.
+    #[allow(clippy::too_many_arguments)]
+    pub fn update(
+        &mut self,
+        kin: &Kinematics,
+        support: Side,
+        command: &JointArray,
+        measured: &JointArray,
+        torso_roll_pitch: (f64, f64),
+        expected_roll_pitch: (f64, f64),
+        torso_accel_world: &Vector3<f64>,
+    ) -> Vector2<f64> {
+        // joints without motor parameters use the measured angles
+        self.angles = *measured;
+        if self.cfg.use_motor_model {
+            for (j, p) in &self.params {
+                let q = self.pending.get_mut(j).expect("same keys");
+                q.push_back(command[j.index()]);
+                let u = q.pop_front().unwrap_or(command[j.index()]);
+                let s = self.states.get_mut(j).expect("same keys");
+                advance(p, s, u, 0.01, 0.001);
+                self.angles[j.index()] = s.y;
+            }
+        }
+        let com_torso = kin.com(&self.angles);
+        let ankle = kin.ankle_pose(&self.angles, support);
+        // support frame: the support ankle, assumed flat on the ground
+        let torso_in_support: Isometry3<f64> = ankle.inverse();
+        let mut c = torso_in_support * Point3::from(com_torso);
+        c.x += self.cfg.tilt_gain_m_per_rad[0] * (expected_roll_pitch.1 - torso_roll_pitch.1);
+        c.y += self.cfg.tilt_gain_m_per_rad[1] * (expected_roll_pitch.0 - torso_roll_pitch.0);
+        self.com = c.coords;
+        let h = c.z + kin_foot_height();
+        let k = h / self.cfg.gravity_m_s2;
+        self.zmp = Vector2::new(c.x - k * torso_accel_world.x, c.y - k * torso_accel_world.y);
+        self.zmp
+    }
+}
+
+/// Height of the ankle axes above the sole, m (the COM height above the ground is c_z + this).
+pub fn kin_foot_height() -> f64 {
+    0.04519
+}
+
+/// Centre of pressure of contact points with normal forces (world frame), or None without contact.
+pub fn centre_of_pressure(contacts: &[(Vector3<f64>, f64)]) -> Option<Vector3<f64>> {
+    let total: f64 = contacts.iter().map(|c| c.1).sum();
+    if total <= 1e-9 {
+        return None;
+    }
+    Some(contacts.iter().map(|(p, f)| p * *f).sum::<Vector3<f64>>() / total)
+}
+
+/// Signed distance of a point outside an axis-aligned rectangle [x0, x1] × [y0, y1]
+/// (0 inside), m.
+pub fn distance_outside(p: &Vector2<f64>, x: (f64, f64), y: (f64, f64)) -> f64 {
+    let dx = (x.0 - p.x).max(0.0).max(p.x - x.1);
+    let dy = (y.0 - p.y).max(0.0).max(p.y - y.1);
+    (dx * dx + dy * dy).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cop_is_the_force_weighted_mean() {
+        let c = centre_of_pressure(&[(Vector3::new(0.0, 0.0, 0.0), 1.0), (Vector3::new(1.0, 0.0, 0.0), 3.0)]).unwrap();
+        assert!((c.x - 0.75).abs() < 1e-12);
+        assert!(centre_of_pressure(&[]).is_none());
+    }
+
+    #[test]
+    fn distance_outside_is_zero_inside_and_euclidean_outside() {
+        assert_eq!(distance_outside(&Vector2::new(0.0, 0.0), (-1.0, 1.0), (-1.0, 1.0)), 0.0);
+        assert!((distance_outside(&Vector2::new(4.0, 5.0), (-1.0, 1.0), (-1.0, 1.0)) - 5.0).abs() < 1e-12);
+    }
+}

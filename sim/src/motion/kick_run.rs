@@ -1,0 +1,154 @@
+//! Running a kick on the simulated robot and measuring it.
+
+use super::kick_engine::{KickEngine, KickSettings, KickTrajectory};
+use crate::balance::zmp::{centre_of_pressure, distance_outside};
+use crate::error::Result;
+use crate::kinematics::{Kinematics, Side};
+use crate::world::World;
+use nalgebra::{Vector2, Vector3};
+use serde::Serialize;
+use std::fmt::Write as _;
+
+/// What one kick did.
+#[derive(Clone, Debug, Serialize)]
+pub struct KickOutcome {
+    /// Whether the robot fell (and why).
+    pub fell: Option<String>,
+    /// Ball rest position, world, m.
+    pub ball_rest: [f64; 3],
+    /// Distance the ball travelled, m.
+    pub distance_m: f64,
+    /// Direction of travel, degrees from +x (the kick direction).
+    pub direction_deg: f64,
+    /// Largest distance of the contact-force ZMP outside the support polygon, m (0 = inside).
+    pub max_zmp_outside_m: f64,
+    /// Largest torso tilt, degrees.
+    pub max_torso_tilt_deg: f64,
+    /// Largest speed of the ball while the foot touches it, m/s.
+    pub ball_speed_m_s: f64,
+    /// Whether the foot touched the ball.
+    pub hit: bool,
+    /// RMS difference of estimated and true ZMP while the robot is on one foot, m.
+    pub zmp_estimate_rms_m: f64,
+    /// Simulated seconds.
+    pub sim_seconds: f64,
+}
+
+const SOLE_HALF: (f64, f64) = (0.075, 0.0444);
+
+fn in_sole_frame(world: &World, side: Side, p: &Vector3<f64>) -> Vector2<f64> {
+    let i = if side == Side::Left { 0 } else { 1 };
+    let pose = world.sole_poses()[i];
+    let local = pose.inverse() * nalgebra::Point3::from(*p);
+    Vector2::new(local.x, local.y)
+}
+
+/// Runs the kick, then lets the ball roll to rest (at most `max_roll_s`). `trace` gets one CSV row
+/// per cycle when given.
+pub fn run_kick(
+    world: &mut World,
+    kin: &Kinematics,
+    traj: &dyn KickTrajectory,
+    kick: Side,
+    settings: KickSettings,
+    max_roll_s: f64,
+    mut trace: Option<&mut String>,
+) -> Result<KickOutcome> {
+    let stand = *world.stand_pose();
+    let ball0 = world.ball_position();
+    let mut engine = KickEngine::new(kin, traj, kick, &stand, &world.sensors().joint_angles, settings)?;
+    let support = engine.support();
+    let mut cmd = stand;
+    let (mut max_out, mut max_tilt, mut ball_speed) = (0.0f64, 0.0f64, 0.0f64);
+    let mut fell = None;
+    let mut hit = false;
+    let (mut sq, mut nsq) = (0.0, 0usize);
+    if let Some(t) = trace.as_deref_mut() {
+        t.push_str("time_s,zmp_ref_x,zmp_ref_y,zmp_est_x,zmp_est_y,zmp_true_x,zmp_true_y,com_target_x,com_target_y,kick_foot_x,kick_foot_y,kick_foot_z,ball_x,ball_y,ball_z,torso_tilt_deg,single_support,kick_sole_x,kick_sole_y,kick_sole_z\n");
+    }
+    let t_end = engine.duration() + max_roll_s;
+    while world.time() < t_end {
+        let kicking = !engine.done();
+        if kicking {
+            let s = world.sensors().clone();
+            cmd = engine.step(&cmd, &s.joint_angles, (s.torso_rpy.x, s.torso_rpy.y), &s.torso_accel_world)?;
+        } else {
+            cmd = stand;
+        }
+        let b_before = world.ball_position();
+        world.control_step(&cmd)?;
+        let bv = world.ball_velocity().norm();
+        if (world.ball_position() - b_before).norm() > 1e-4 && !hit {
+            hit = true;
+        }
+        if kicking && hit {
+            ball_speed = ball_speed.max(bv);
+        }
+        max_tilt = max_tilt.max(world.torso_tilt().to_degrees());
+        if fell.is_none() {
+            fell = world.fallen().map(|f| f.to_string());
+        }
+        // true ZMP: centre of pressure of the sole contacts, in the support sole's frame
+        let contacts = world.foot_contacts();
+        let single = !contacts[if kick == Side::Left { 0 } else { 1 }];
+        let cop = centre_of_pressure(&world.sole_contact_forces());
+        let est = engine.estimated_zmp();
+        let mut true_zmp = Vector2::new(f64::NAN, f64::NAN);
+        if let Some(c) = cop {
+            let p = in_sole_frame(world, support, &c);
+            true_zmp = p;
+            let out = if single {
+                distance_outside(&p, (-SOLE_HALF.0, SOLE_HALF.0), (-SOLE_HALF.1, SOLE_HALF.1))
+            } else {
+                // both feet down: the support polygon spans both soles; use their bounding box
+                let q = in_sole_frame(world, support, &c);
+                let other = in_sole_frame(world, support, &world.sole_poses()[if kick == Side::Left { 0 } else { 1 }].translation.vector);
+                let (x0, x1) = (-SOLE_HALF.0.max(SOLE_HALF.0 - other.x), SOLE_HALF.0.max(other.x + SOLE_HALF.0));
+                let (y0, y1) = ((-SOLE_HALF.1).min(other.y - SOLE_HALF.1), SOLE_HALF.1.max(other.y + SOLE_HALF.1));
+                distance_outside(&q, (x0.min(-SOLE_HALF.0), x1), (y0, y1))
+            };
+            if kicking {
+                max_out = max_out.max(out);
+            }
+            if kicking && single {
+                // the estimate lives in the support ankle frame; the sole box centre sits 25 mm ahead
+                let e = Vector2::new(est.x - 0.025, est.y - if support == Side::Left { 0.0056 } else { -0.0056 });
+                sq += (e - p).norm_squared();
+                nsq += 1;
+            }
+        }
+        if let Some(t) = trace.as_deref_mut() {
+            let b = world.ball_position();
+            let r = engine.last_reference;
+            let ct = engine.last_com_target;
+            let kf = engine.last_kick_foot;
+            let ks = world.sole_poses()[if kick == Side::Left { 0 } else { 1 }].translation.vector;
+            let _ = writeln!(
+                t,
+                "{:.2},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.3},{},{:.4},{:.4},{:.4}",
+                world.time(), r.x, r.y, est.x, est.y, true_zmp.x, true_zmp.y, ct.x, ct.y, kf.x, kf.y, kf.z, b.x, b.y, b.z,
+                world.torso_tilt().to_degrees(), single as u8, ks.x, ks.y, ks.z
+            );
+        }
+        if !kicking && world.ball_rest().is_some() {
+            break;
+        }
+        if fell.is_some() && !kicking {
+            break;
+        }
+    }
+    let rest = world.ball_rest().map_or(world.ball_position(), |r| r.0);
+    let d = rest - ball0;
+    Ok(KickOutcome {
+        fell,
+        ball_rest: [rest.x, rest.y, rest.z],
+        distance_m: d.xy().norm(),
+        direction_deg: d.y.atan2(d.x).to_degrees(),
+        max_zmp_outside_m: max_out,
+        max_torso_tilt_deg: max_tilt,
+        ball_speed_m_s: ball_speed,
+        hit,
+        zmp_estimate_rms_m: if nsq > 0 { (sq / nsq as f64).sqrt() } else { f64::NAN },
+        sim_seconds: world.time(),
+    })
+}

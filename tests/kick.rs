@@ -1,0 +1,48 @@
+//! The kick engine's balance on the simulated robot (work in progress: the full kick does not
+//! yet stay up; see the issue notes). What holds today is tested here.
+
+use nalgebra::Vector3;
+use nao_kick_sim::kinematics::{Kinematics, Side};
+use nao_kick_sim::motion::kick_engine::{KickSettings, KickTrajectory};
+use nao_kick_sim::motion::kick_run::run_kick;
+use nao_kick_sim::{World, WorldConfig};
+
+/// Lifts the kick foot 2 cm (and 15 mm inward), holds it 2 s, sets it down.
+struct Lift;
+
+impl KickTrajectory for Lift {
+    fn duration(&self) -> f64 {
+        3.0
+    }
+    fn offset(&self, t: f64) -> Vector3<f64> {
+        let s = (t / 0.5).min(1.0) * (1.0 - ((t - 2.5) / 0.5).clamp(0.0, 1.0));
+        Vector3::new(0.0, 0.015 * s, 0.02 * s)
+    }
+}
+
+#[test]
+fn the_engine_shifts_onto_one_leg_and_stands_on_it_for_two_seconds() {
+    let cfg = WorldConfig::embedded();
+    let mut w = World::new(&cfg).unwrap();
+    let kin = Kinematics::new(w.description()).unwrap();
+    for side in [Side::Right, Side::Left] {
+        w.reset(0);
+        let o = run_kick(&mut w, &kin, &Lift, side, KickSettings::default(), 0.5, None).unwrap();
+        assert!(o.fell.is_none(), "{side:?}: {:?}", o.fell);
+        // 10° bounds the sway of the compliant (kp = 80 N·m/rad) support leg; measured ≈ 5°
+        assert!(o.max_torso_tilt_deg < 10.0, "{side:?}: tilt {}", o.max_torso_tilt_deg);
+        // the contact-force ZMP stays within 5 mm of the support polygon (measured < 1 mm)
+        assert!(o.max_zmp_outside_m < 0.005, "{side:?}: ZMP outside by {}", o.max_zmp_outside_m);
+    }
+}
+
+#[test]
+fn a_bad_kick_request_is_an_error_before_anything_moves() {
+    let cfg = WorldConfig::embedded();
+    let mut w = World::new(&cfg).unwrap();
+    let kin = Kinematics::new(w.description()).unwrap();
+    let bad = KickSettings { shift_s: -1.0, ..Default::default() };
+    let t0 = w.time();
+    assert!(run_kick(&mut w, &kin, &Lift, Side::Right, bad, 0.5, None).is_err());
+    assert_eq!(w.time(), t0);
+}
