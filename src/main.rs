@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 mod dmp_cmd;
+mod kick_cmd;
 mod motor_cmd;
 mod optim_cmd;
 
@@ -53,6 +54,27 @@ enum Command {
     /// DMP tools (imitation of a demonstration).
     #[command(subcommand)]
     Dmp(dmp_cmd::DmpCommand),
+    /// Run kicks on the simulated robot (work in progress: the balance and the kick are being tuned).
+    Kick {
+        /// Bézier kick file; the shipped configs/kicks/sim_forward.toml when absent.
+        #[arg(long)]
+        kick: Option<PathBuf>,
+        /// Kicking leg.
+        #[arg(long, default_value = "right")]
+        leg: String,
+        /// Kicks, each with the ball moved ±1 cm at random.
+        #[arg(long, default_value_t = 1)]
+        trials: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Quasi-static open loop instead of the preview balancer.
+        #[arg(long)]
+        no_balance: bool,
+        /// Output folder.
+        #[arg(long, default_value = "runs/kick")]
+        out: PathBuf,
+    },
     /// Motor model identification: delay experiment, PT2 fit, prediction errors.
     #[command(subcommand)]
     Motor(motor_cmd::MotorCommand),
@@ -215,6 +237,9 @@ fn main() -> Result<()> {
             }
         }
         Command::Dmp(cmd) => dmp_cmd::run(cmd)?,
+        Command::Kick { kick, leg, trials, seed, no_balance, out } => {
+            kick_cmd::run(kick_cmd::KickArgs { kick, leg, trials, seed, no_balance, out }, &cfg)?
+        }
         Command::Motor(cmd) => motor_cmd::run(cmd, &cfg)?,
         Command::Bbob { function, dim, runs, seed, target, optimizer, restarts } => {
             let v = optim_cmd::bbob(&function, dim, runs, seed, target, &optimizer, restarts)?;

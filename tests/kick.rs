@@ -46,3 +46,29 @@ fn a_bad_kick_request_is_an_error_before_anything_moves() {
     assert!(run_kick(&mut w, &kin, &Lift, Side::Right, bad, 0.5, None).is_err());
     assert_eq!(w.time(), t0);
 }
+
+#[test]
+fn right_kicks_hit_the_ball_and_stay_up_with_the_balancer_and_fall_without_it() {
+    use nao_kick_sim::motion::bezier::BezierKick;
+    let cfg = WorldConfig::embedded();
+    let mut w = World::new(&cfg).unwrap();
+    let kin = Kinematics::new(w.description()).unwrap();
+    let kick = BezierKick::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/kicks/sim_forward.toml"))).unwrap();
+    let mut open_loop_failures = 0;
+    for (i, dx) in [-0.01, -0.005, 0.0, 0.005, 0.01].iter().enumerate() {
+        for balance in [true, false] {
+            w.reset(i as u64);
+            let p = w.ball_start() + Vector3::new(*dx, -dx, 0.0);
+            w.set_ball(p, Vector3::zeros(), false).unwrap();
+            let s = KickSettings { balance, ..Default::default() };
+            let o = run_kick(&mut w, &kin, &kick, Side::Right, s, 3.0, None).unwrap();
+            if balance {
+                assert!(o.fell.is_none() && o.hit, "ball offset {dx}: {o:?}");
+                assert!(o.max_zmp_outside_m < 0.005, "ball offset {dx}: ZMP outside by {}", o.max_zmp_outside_m);
+            } else if o.fell.is_some() || o.max_zmp_outside_m > 0.005 {
+                open_loop_failures += 1;
+            }
+        }
+    }
+    assert!(open_loop_failures >= 1, "the open-loop kick never failed: the balancer shows nothing");
+}

@@ -25,7 +25,7 @@ fn the_delay_histogram_mode_is_30_ms_for_every_leg_motor() {
 
 #[test]
 fn a_joint_configured_at_40_ms_shows_a_40_ms_mode() {
-    let text = format!("{DEFAULT_WORLD_TOML}\n[actuator.joints.RKneePitch]\ndelay = {{ delay_s = 0.04 }}\n");
+    let text = DEFAULT_WORLD_TOML.replacen("\n[actuator.joints.RKneePitch]\n", "\n[actuator.joints.RKneePitch]\ndelay = { delay_s = 0.04 }\n", 1);
     let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
     let d = measure_delays(&simulate_delay_experiment(&cfg, &[Joint::RKneePitch, Joint::LKneePitch], 30, 3).unwrap());
     assert!((d[&Joint::RKneePitch].mode_s - 0.04).abs() < 1e-9);

@@ -391,7 +391,7 @@ mod tests {
 
     #[test]
     fn per_joint_effects_merge_over_default() {
-        let text = format!("{DEFAULT_WORLD_TOML}\n[actuator.joints.LKneePitch]\ndelay = {{ delay_s = 0.04 }}\n");
+        let text = DEFAULT_WORLD_TOML.replacen("\n[actuator.joints.LKneePitch]\n", "\n[actuator.joints.LKneePitch]\ndelay = { delay_s = 0.04 }\n", 1);
         let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
         assert_eq!(cfg.effects_for(Joint::LKneePitch).delay.unwrap().delay_s, 0.04);
         assert_eq!(cfg.effects_for(Joint::RKneePitch).delay.unwrap().delay_s, 0.03);

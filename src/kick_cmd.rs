@@ -1,0 +1,84 @@
+//! `nao-kick kick`: run a kick on the simulated robot.
+
+use anyhow::{bail, Context, Result};
+use nao_kick_sim::io::write_atomic;
+use nao_kick_sim::kinematics::{Kinematics, Side};
+use nao_kick_sim::motion::bezier::BezierKick;
+use nao_kick_sim::motion::kick_engine::KickSettings;
+use nao_kick_sim::motion::kick_run::{run_kick, KickOutcome};
+use nao_kick_sim::{World, WorldConfig};
+use rand::{Rng, SeedableRng};
+use serde_json::json;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// The shipped kick of the simulated robot.
+pub const DEFAULT_SIM_KICK: &str = include_str!("../configs/kicks/sim_forward.toml");
+
+/// Options of `kick`.
+pub struct KickArgs {
+    pub kick: Option<PathBuf>,
+    pub leg: String,
+    pub trials: usize,
+    pub seed: u64,
+    pub no_balance: bool,
+    pub out: PathBuf,
+}
+
+/// Runs `trials` kicks with the ball placed ±1 cm at random (seeded) and writes the results.
+pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
+    let side = match a.leg.as_str() {
+        "right" => Side::Right,
+        "left" => Side::Left,
+        other => bail!("--leg must be left or right, got `{other}`"),
+    };
+    if a.trials == 0 {
+        bail!("--trials must be ≥ 1");
+    }
+    let kick = match &a.kick {
+        Some(p) => BezierKick::from_file(p)?,
+        None => BezierKick::from_toml_str(DEFAULT_SIM_KICK, "<embedded configs/kicks/sim_forward.toml>")?,
+    };
+    let mut world = World::new(cfg)?;
+    let kin = Kinematics::new(world.description())?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let mut rows = String::from("trial,ball_dx_m,ball_dy_m,fell,hit,distance_m,direction_deg,max_zmp_outside_m,max_torso_tilt_deg,ball_speed_m_s\n");
+    let mut outcomes: Vec<KickOutcome> = Vec::new();
+    for t in 0..a.trials {
+        world.reset(t as u64);
+        let (dx, dy): (f64, f64) = (rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01));
+        let mut p = world.ball_start() + nalgebra::Vector3::new(dx, dy, 0.0);
+        if side == Side::Left {
+            p.y = -p.y;
+        }
+        world.set_ball(p, nalgebra::Vector3::zeros(), false)?;
+        let settings = KickSettings { balance: !a.no_balance, ..Default::default() };
+        let mut trace = String::new();
+        let o = run_kick(&mut world, &kin, &kick, side, settings, 10.0, if t == 0 { Some(&mut trace) } else { None })?;
+        if t == 0 {
+            write_atomic(&a.out.join("trace.csv"), trace.as_bytes())?;
+        }
+        let _ = writeln!(rows, "{t},{dx},{dy},{},{},{},{},{},{},{}", o.fell.is_some(), o.hit, o.distance_m, o.direction_deg, o.max_zmp_outside_m, o.max_torso_tilt_deg, o.ball_speed_m_s);
+        eprintln!("trial {t}: fell {:?}, hit {}, {:.2} m at {:.1}°, ZMP outside {:.1} mm, tilt {:.1}°", o.fell, o.hit, o.distance_m, o.direction_deg, o.max_zmp_outside_m * 1e3, o.max_torso_tilt_deg);
+        outcomes.push(o);
+    }
+    let n = outcomes.len() as f64;
+    let falls = outcomes.iter().filter(|o| o.fell.is_some()).count();
+    let summary = json!({
+        "trials": a.trials,
+        "falls": falls,
+        "hits": outcomes.iter().filter(|o| o.hit).count(),
+        "mean_distance_m": outcomes.iter().map(|o| o.distance_m).sum::<f64>() / n,
+        "max_zmp_outside_m": outcomes.iter().map(|o| o.max_zmp_outside_m).fold(0.0, f64::max),
+        "max_torso_tilt_deg": outcomes.iter().map(|o| o.max_torso_tilt_deg).fold(0.0, f64::max),
+        "balance": !a.no_balance,
+        "leg": a.leg,
+        "seed": a.seed,
+    });
+    write_atomic(&a.out.join("trials.csv"), rows.as_bytes())?;
+    write_atomic(&a.out.join("summary.json"), (serde_json::to_string_pretty(&summary)? + "\n").as_bytes())?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}
+
