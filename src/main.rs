@@ -267,7 +267,12 @@ fn main() -> Result<()> {
             if as_json {
                 println!("{}", serde_json::to_string(&v)?);
             } else {
-                println!("CMA-ES ask+tell, n = {dim}, λ = {}: {:.1} µs per iteration", v["lambda"], v["ask_tell_us"].as_f64().unwrap_or(0.0));
+                println!(
+                    "CMA-ES ask+tell, n = {dim}, λ = {}: {:.1} µs per iteration ({:.1} µs with 5× the eigendecomposition gap)",
+                    v["lambda"],
+                    v["ask_tell_us"].as_f64().unwrap_or(0.0),
+                    v["ask_tell_us_gap5"].as_f64().unwrap_or(0.0)
+                );
                 if let Some(p) = v.get("parallel") {
                     println!("slow objective ({} ms): 1 thread {:.2} s, 2 threads {:.2} s, speed-up {:.2}×, identical results: {}",
                         p["slow_ms"], p["seconds_1thread"].as_f64().unwrap_or(0.0), p["seconds_2threads"].as_f64().unwrap_or(0.0),

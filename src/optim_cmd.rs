@@ -79,19 +79,27 @@ pub fn bbob(function: &str, dim: usize, runs: usize, seed: u64, target: f64, opt
     }))
 }
 
-/// Microseconds per ask+tell iteration on the sphere in `dim` dimensions (median of batches).
+/// Microseconds per ask+tell iteration on the sphere in `dim` dimensions (median of batches),
+/// with the default eigendecomposition gap and with `gap_factor` times it.
 pub fn bench_optim(dim: usize) -> Result<serde_json::Value> {
+    let default = ask_tell_us(dim, 1.0)?;
+    let lazy5 = ask_tell_us(dim, 5.0)?;
+    Ok(json!({"dim": dim, "lambda": default.1, "ask_tell_us": default.0, "ask_tell_us_gap5": lazy5.0}))
+}
+
+fn ask_tell_us(dim: usize, gap_factor: f64) -> Result<(f64, usize)> {
     if dim == 0 {
         bail!("--dim must be ≥ 1");
     }
+    let opts = || CmaOptions { eigen_gap_factor: gap_factor, ..Default::default() };
     let mut batches = Vec::new();
-    let mut es = CmaEs::new(&vec![1.0; dim], 0.5, CmaOptions::default())?;
+    let mut es = CmaEs::new(&vec![1.0; dim], 0.5, opts())?;
     let iters = (20_000 / dim).clamp(50, 2000);
     for _ in 0..5 {
         let t0 = Instant::now();
         for _ in 0..iters {
             if es.stop().is_some() {
-                es = CmaEs::new(&vec![1.0; dim], 0.5, CmaOptions::default())?;
+                es = CmaEs::new(&vec![1.0; dim], 0.5, opts())?;
             }
             let xs = es.ask();
             let v: Vec<f64> = xs.iter().map(|x| x.iter().map(|a| a * a).sum()).collect();
@@ -100,7 +108,7 @@ pub fn bench_optim(dim: usize) -> Result<serde_json::Value> {
         batches.push(t0.elapsed().as_secs_f64() * 1e6 / iters as f64);
     }
     batches.sort_by(f64::total_cmp);
-    Ok(json!({"dim": dim, "lambda": es.params.lambda, "ask_tell_us": batches[2], "iterations_per_batch": iters, "batches": 5}))
+    Ok((batches[2], es.params.lambda))
 }
 
 /// A progress bar over evaluations with the best value so far (stderr; hidden when not a terminal).

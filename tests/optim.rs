@@ -205,3 +205,21 @@ fn bad_optimiser_input_gets_clear_errors() {
     let e = Checkpoint::<CmaEs>::load(std::path::Path::new("/nonexistent/ck.json")).err().unwrap().to_string();
     assert!(e.contains("/nonexistent/ck.json"), "{e}");
 }
+
+/// Rosenbrock's local optimum catches a run now and then; pycma 4.6 (same instance distribution,
+/// 60 runs from the origin with σ0 = 2, no restarts) reaches 1e-8 in 59 of 60. The lazy
+/// eigendecomposition gap changes this rate (5× pycma's gap: 52 of 60), so it is guarded here.
+#[test]
+fn rosenbrock_10d_success_rate_without_restarts_is_pycmas() {
+    let mut solved = 0;
+    for r in 0..60u64 {
+        let inst = BbobInstance::new(BbobFunction::Rosenbrock, 10, mix64(7 ^ (r + 1)));
+        let opts = CmaOptions { ftarget: Some(1e-8), max_fevals: Some(100_000), seed: mix64(7 + 1000 + r), ..Default::default() };
+        let res = minimize(|x| inst.eval(x), &[0.0; 10], 2.0, opts, Restarts::None).unwrap();
+        if res.f <= 1e-8 {
+            solved += 1;
+        }
+    }
+    // binomial spread around pycma's 59/60: require at least 55
+    assert!(solved >= 55, "{solved} of 60 solved");
+}
