@@ -4,7 +4,9 @@ use anyhow::{bail, Context, Result};
 use nao_kick_sim::io::write_atomic;
 use nao_kick_sim::kinematics::{Kinematics, Side};
 use nao_kick_sim::motion::bezier::BezierKick;
-use nao_kick_sim::motion::kick_engine::KickSettings;
+use nao_kick_sim::motion::dmp_kick::DmpKick;
+use nao_kick_sim::motion::kick_engine::{KickSettings, KickTrajectory};
+use nao_kick_sim::motion::DmpSettings;
 use nao_kick_sim::motion::kick_run::{run_kick, KickOutcome};
 use nao_kick_sim::{World, WorldConfig};
 use rand::{Rng, SeedableRng};
@@ -22,7 +24,32 @@ pub struct KickArgs {
     pub trials: usize,
     pub seed: u64,
     pub no_balance: bool,
+    pub dmp: bool,
     pub out: PathBuf,
+}
+
+/// The DMP settings used to imitate a hand-crafted kick (60 weights over its 1.8 s).
+pub fn kick_dmp_settings() -> DmpSettings {
+    DmpSettings { n_weights: 60, final_phase: 0.1, ..DmpSettings::default() }
+}
+
+/// Loads a kick file: a Bézier kick (`[[phase]]` tables) or a DMP kick (`[dmp]`).
+pub fn load_kick(path: Option<&std::path::Path>, as_dmp: bool) -> Result<Box<dyn KickTrajectory>> {
+    let text = match path {
+        Some(p) => std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+        None => DEFAULT_SIM_KICK.to_string(),
+    };
+    let name = path.map_or("<embedded configs/kicks/sim_forward.toml>".to_string(), |p| p.display().to_string());
+    if text.contains("[dmp") {
+        let p = path.expect("the embedded kick is a Bézier kick");
+        return Ok(Box::new(DmpKick::from_file(p)?));
+    }
+    let bez = BezierKick::from_toml_str(&text, &name)?;
+    if as_dmp {
+        Ok(Box::new(DmpKick::imitate(&bez, &kick_dmp_settings())?))
+    } else {
+        Ok(Box::new(bez))
+    }
 }
 
 /// Runs `trials` kicks with the ball placed ±1 cm at random (seeded) and writes the results.
@@ -35,10 +62,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
     if a.trials == 0 {
         bail!("--trials must be ≥ 1");
     }
-    let kick = match &a.kick {
-        Some(p) => BezierKick::from_file(p)?,
-        None => BezierKick::from_toml_str(DEFAULT_SIM_KICK, "<embedded configs/kicks/sim_forward.toml>")?,
-    };
+    let kick = load_kick(a.kick.as_deref(), a.dmp)?;
     let mut world = World::new(cfg)?;
     let kin = Kinematics::new(world.description())?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
@@ -55,7 +79,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
         world.set_ball(p, nalgebra::Vector3::zeros(), false)?;
         let settings = KickSettings { balance: !a.no_balance, ..Default::default() };
         let mut trace = String::new();
-        let o = run_kick(&mut world, &kin, &kick, side, settings, 10.0, if t == 0 { Some(&mut trace) } else { None })?;
+        let o = run_kick(&mut world, &kin, kick.as_ref(), side, settings, 10.0, if t == 0 { Some(&mut trace) } else { None })?;
         if t == 0 {
             write_atomic(&a.out.join("trace.csv"), trace.as_bytes())?;
         }
@@ -73,6 +97,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
         "max_zmp_outside_m": outcomes.iter().map(|o| o.max_zmp_outside_m).fold(0.0, f64::max),
         "max_torso_tilt_deg": outcomes.iter().map(|o| o.max_torso_tilt_deg).fold(0.0, f64::max),
         "balance": !a.no_balance,
+        "dmp": a.dmp,
         "leg": a.leg,
         "seed": a.seed,
     });

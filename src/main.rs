@@ -71,8 +71,20 @@ enum Command {
         /// Quasi-static open loop instead of the preview balancer.
         #[arg(long)]
         no_balance: bool,
+        /// Run the DMP imitation of the (Bézier) kick instead of the kick itself.
+        #[arg(long)]
+        dmp: bool,
         /// Output folder.
         #[arg(long, default_value = "runs/kick")]
+        out: PathBuf,
+    },
+    /// Write the DMP imitation of a Bézier kick as a DMP kick file.
+    ImitateKick {
+        /// Bézier kick file; the shipped configs/kicks/sim_forward.toml when absent.
+        #[arg(long)]
+        kick: Option<PathBuf>,
+        /// Output kick file (TOML).
+        #[arg(long)]
         out: PathBuf,
     },
     /// Motor model identification: delay experiment, PT2 fit, prediction errors.
@@ -237,8 +249,19 @@ fn main() -> Result<()> {
             }
         }
         Command::Dmp(cmd) => dmp_cmd::run(cmd)?,
-        Command::Kick { kick, leg, trials, seed, no_balance, out } => {
-            kick_cmd::run(kick_cmd::KickArgs { kick, leg, trials, seed, no_balance, out }, &cfg)?
+        Command::Kick { kick, leg, trials, seed, no_balance, dmp, out } => {
+            kick_cmd::run(kick_cmd::KickArgs { kick, leg, trials, seed, no_balance, dmp, out }, &cfg)?
+        }
+        Command::ImitateKick { kick, out } => {
+            let text = match &kick {
+                Some(p) => std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+                None => kick_cmd::DEFAULT_SIM_KICK.to_string(),
+            };
+            let name = kick.as_ref().map_or("<embedded configs/kicks/sim_forward.toml>".to_string(), |p| p.display().to_string());
+            let bez = nao_kick_sim::motion::bezier::BezierKick::from_toml_str(&text, &name)?;
+            let k = nao_kick_sim::motion::dmp_kick::DmpKick::imitate(&bez, &kick_cmd::kick_dmp_settings())?;
+            write_atomic(&out, k.to_toml()?.as_bytes())?;
+            println!("DMP imitation of {} ({} weights per dimension) -> {}", bez.spec.name, k.file.dmp.settings.n_weights, out.display());
         }
         Command::Motor(cmd) => motor_cmd::run(cmd, &cfg)?,
         Command::Bbob { function, dim, runs, seed, target, optimizer, restarts } => {

@@ -72,3 +72,22 @@ fn right_kicks_hit_the_ball_and_stay_up_with_the_balancer_and_fall_without_it() 
     }
     assert!(open_loop_failures >= 1, "the open-loop kick never failed: the balancer shows nothing");
 }
+
+#[test]
+fn the_dmp_imitation_of_the_kick_also_hits_the_ball_and_stays_up() {
+    use nao_kick_sim::motion::bezier::BezierKick;
+    use nao_kick_sim::motion::dmp_kick::DmpKick;
+    use nao_kick_sim::motion::DmpSettings;
+    let cfg = WorldConfig::embedded();
+    let mut w = World::new(&cfg).unwrap();
+    let kin = Kinematics::new(w.description()).unwrap();
+    let bez = BezierKick::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/kicks/sim_forward.toml"))).unwrap();
+    let kick = DmpKick::imitate(&bez, &DmpSettings { n_weights: 60, final_phase: 0.1, ..DmpSettings::default() }).unwrap();
+    for (i, dx) in [-0.01, 0.0, 0.01].iter().enumerate() {
+        w.reset(i as u64);
+        let p = w.ball_start() + Vector3::new(*dx, *dx, 0.0);
+        w.set_ball(p, Vector3::zeros(), false).unwrap();
+        let o = run_kick(&mut w, &kin, &kick, Side::Right, KickSettings::default(), 3.0, None).unwrap();
+        assert!(o.fell.is_none() && o.hit, "ball offset {dx}: {o:?}");
+    }
+}

@@ -3,6 +3,7 @@
 pub mod bezier;
 pub mod demo_io;
 pub mod dmp;
+pub mod dmp_kick;
 pub mod kick_engine;
 pub mod kick_run;
 pub mod quintic;
