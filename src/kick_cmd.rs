@@ -82,6 +82,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
         let o = run_kick(&mut world, &kin, kick.as_ref(), side, settings, 10.0, if t == 0 { Some(&mut trace) } else { None })?;
         if t == 0 {
             write_atomic(&a.out.join("trace.csv"), trace.as_bytes())?;
+            plot_trace(&trace, side, &a.out.join("kick.svg"))?;
         }
         let _ = writeln!(rows, "{t},{dx},{dy},{},{},{},{},{},{},{}", o.fell.is_some(), o.hit, o.distance_m, o.direction_deg, o.max_zmp_outside_m, o.max_torso_tilt_deg, o.ball_speed_m_s);
         eprintln!("trial {t}: fell {:?}, hit {}, {:.2} m at {:.1}°, ZMP outside {:.1} mm, tilt {:.1}°", o.fell, o.hit, o.distance_m, o.direction_deg, o.max_zmp_outside_m * 1e3, o.max_torso_tilt_deg);
@@ -107,3 +108,54 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
     Ok(())
 }
 
+
+/// The first kick's ZMP path over the support sole (left) and the kick foot's path (right).
+fn plot_trace(trace: &str, side: Side, path: &std::path::Path) -> Result<()> {
+    use plotters::prelude::*;
+    let mut lines = trace.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name);
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).collect();
+    let get = |r: &Vec<f64>, name: &str| col(name).and_then(|i| r.get(i).copied()).unwrap_or(f64::NAN);
+    // reference and estimate are in the support ankle frame; the sole box centre is 25 mm ahead and
+    // 5.6 mm outward of it
+    let out_y = if side == Side::Right { 0.0056 } else { -0.0056 };
+    let mm = |x: f64| x * 1e3;
+    let reference: Vec<(f64, f64)> = rows.iter().map(|r| (mm(get(r, "zmp_ref_y") - out_y), mm(get(r, "zmp_ref_x") - 0.025))).collect();
+    let truth: Vec<(f64, f64)> = rows.iter().filter(|r| get(r, "zmp_true_x").is_finite()).map(|r| (mm(get(r, "zmp_true_y")), mm(get(r, "zmp_true_x")))).collect();
+    let foot: Vec<(f64, f64)> = rows.iter().map(|r| (mm(get(r, "kick_foot_x")), mm(get(r, "kick_foot_z")))).collect();
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1100, 500)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (left, right) = root.split_horizontally(550);
+        let mut c = ChartBuilder::on(&left)
+            .caption("ZMP over the support sole (sole frame)", ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(-120.0..120.0, -100.0..120.0)?;
+        c.configure_mesh().x_desc("y [mm]").y_desc("x [mm]").draw()?;
+        c.draw_series(std::iter::once(Rectangle::new([(-44.4, -75.0), (44.4, 75.0)], BLACK.stroke_width(2))))?
+            .label("support sole")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(2)));
+        c.draw_series(truth.iter().map(|p| Circle::new(*p, 1, RED.mix(0.5).filled())))?
+            .label("true ZMP (contact forces)")
+            .legend(|(x, y)| Circle::new((x + 9, y), 3, RED.filled()));
+        c.draw_series(LineSeries::new(reference.iter().copied(), BLUE.stroke_width(2)))?
+            .label("reference ZMP")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE.stroke_width(2)));
+        c.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        let mut f = ChartBuilder::on(&right)
+            .caption("kick foot path (support-foot frame)", ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(-100.0..150.0, -5.0..60.0)?;
+        f.configure_mesh().x_desc("x [mm]").y_desc("z of the ankle above its start [mm]").draw()?;
+        f.draw_series(LineSeries::new(foot.iter().map(|(x, z)| (*x - foot[0].0, *z - foot[0].1)), GREEN.stroke_width(2)))?;
+        root.present()?;
+    }
+    write_atomic(path, svg.as_bytes())?;
+    Ok(())
+}
