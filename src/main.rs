@@ -14,6 +14,7 @@ mod dmp_cmd;
 mod kick_cmd;
 mod motor_cmd;
 mod optim_cmd;
+mod optimize_cmd;
 
 #[derive(Parser)]
 #[command(name = "nao-kick", version, about = "NAO kick motions with DMPs: simulation, balance, black-box optimisation")]
@@ -77,6 +78,18 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "runs/kick")]
         out: PathBuf,
+    },
+    /// Search the kick's DMP weights (CMA-ES or PI^BB on 2 cores) and check the best kick.
+    Optimize {
+        /// Job file (configs/jobs/*.toml).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Run folder.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Continue the job in this run folder from its checkpoint.
+        #[arg(long)]
+        resume: Option<PathBuf>,
     },
     /// Write the DMP imitation of a Bézier kick as a DMP kick file.
     ImitateKick {
@@ -252,6 +265,7 @@ fn main() -> Result<()> {
         Command::Kick { kick, leg, trials, seed, no_balance, dmp, out } => {
             kick_cmd::run(kick_cmd::KickArgs { kick, leg, trials, seed, no_balance, dmp, out }, &cfg)?
         }
+        Command::Optimize { config, out, resume } => optimize_cmd::run(config, out, resume)?,
         Command::ImitateKick { kick, out } => {
             let text = match &kick {
                 Some(p) => std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,

@@ -79,6 +79,8 @@ pub struct KickEnvConfig {
     pub leg: Side,
     /// Longest roll of the ball after the kick, s.
     pub max_roll_s: f64,
+    /// Ball placement noise: each reset moves the ball by U(±noise) in x and y (seeded), m.
+    pub ball_noise_m: f64,
 }
 
 impl Default for KickEnvConfig {
@@ -92,6 +94,7 @@ impl Default for KickEnvConfig {
             reward: RewardConfig::default(),
             leg: Side::Right,
             max_roll_s: 10.0,
+            ball_noise_m: 0.0,
         }
     }
 }
@@ -172,12 +175,38 @@ impl KickEnv {
     /// measured joint angles.
     pub fn reset(&mut self, seed: u64) -> Vec<f64> {
         self.seed = seed;
-        self.world.reset(seed);
-        let ball = self.world.ball_start();
+        self.place(seed);
+        let ball = self.world.ball_position();
         let foot = self.world.sole_poses()[if self.cfg.leg == Side::Left { 0 } else { 1 }].translation.vector;
         let mut obs = vec![ball.x - foot.x, ball.y - foot.y];
         obs.extend(self.world.sensors().joint_angles.iter().copied());
         obs
+    }
+
+    fn place(&mut self, seed: u64) {
+        use rand::{Rng, SeedableRng};
+        self.world.reset(seed);
+        let mut p = self.world.ball_start();
+        if self.cfg.leg == Side::Left {
+            p.y = -p.y;
+        }
+        let n = self.cfg.ball_noise_m;
+        if n > 0.0 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            p.x += rng.random_range(-n..n);
+            p.y += rng.random_range(-n..n);
+        }
+        // finite by construction
+        let _ = self.world.set_ball(p, Vector3::zeros(), false);
+    }
+
+    /// The kick file for an action (to save a learned kick).
+    pub fn kick_file_for(&self, action: &[f64], name: &str, source: &str) -> Result<DmpKickFile, EnvError> {
+        let mut f = self.base.clone();
+        f.dmp.set_flat_weights(&self.weights_for(action)?)?;
+        f.name = name.into();
+        f.source = source.into();
+        Ok(f)
     }
 
     /// The DMP weights an action stands for.
@@ -207,10 +236,10 @@ impl KickEnv {
         let t0 = std::time::Instant::now();
         let mut file = self.base.clone();
         file.dmp.set_flat_weights(&w)?;
-        let r = &self.cfg.reward;
+        let r = self.cfg.reward.clone();
         let (outcome, blow_up) = match DmpKick::new(file) {
             Ok(kick) => {
-                self.world.reset(self.seed);
+                self.place(self.seed);
                 match run_kick(&mut self.world, &self.kin, &kick, self.cfg.leg, KickSettings::default(), self.cfg.max_roll_s, None) {
                     Ok(o) => (Some(o), None),
                     Err(e) => (None, Some(e.to_string())),
@@ -220,8 +249,7 @@ impl KickEnv {
         };
         let (distance_term, fall_term, zmp_term) = match &outcome {
             Some(o) => {
-                let start = self.world.ball_start();
-                let along = o.ball_rest[0] - start.x;
+                let along = o.ball_rest[0] - o.ball_start[0];
                 let fell = o.fell.is_some();
                 (if fell { 0.0 } else { along }, if fell { r.fall_penalty } else { 0.0 }, -r.zmp_penalty_per_m * o.max_zmp_outside_m)
             }

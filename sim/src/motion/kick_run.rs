@@ -14,6 +14,8 @@ use std::fmt::Write as _;
 pub struct KickOutcome {
     /// Whether the robot fell (and why).
     pub fell: Option<String>,
+    /// Ball position before the kick, world, m.
+    pub ball_start: [f64; 3],
     /// Ball rest position, world, m.
     pub ball_rest: [f64; 3],
     /// Distance the ball travelled, m.
@@ -141,6 +143,7 @@ pub fn run_kick(
     let d = rest - ball0;
     Ok(KickOutcome {
         fell,
+        ball_start: [ball0.x, ball0.y, ball0.z],
         ball_rest: [rest.x, rest.y, rest.z],
         distance_m: d.xy().norm(),
         direction_deg: d.y.atan2(d.x).to_degrees(),

@@ -1,0 +1,223 @@
+//! `nao-kick optimize --config JOB.toml --out DIR [--resume DIR]`: search the kick's DMP weights.
+
+use crate::optim_cmd::ProgressObserver;
+use anyhow::{bail, Context, Result};
+use nao_kick_env::{KickEnv, KickEnvConfig};
+use nao_kick_optim::cmaes::{CmaEs, CmaOptions};
+use nao_kick_optim::eval::Evaluator;
+use nao_kick_optim::pibb::{CovarianceUpdate, Pibb, PibbOptions};
+use nao_kick_optim::runner::{self, AskTell, Checkpoint, CsvLog, GenerationRecord, RunLimits};
+use nao_kick_sim::io::write_atomic;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// A job file.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Job {
+    /// `cmaes` or `pibb`.
+    pub optimizer: String,
+    /// Run seed.
+    pub seed: u64,
+    /// Evaluation threads.
+    pub threads: usize,
+    /// Generations.
+    pub generations: usize,
+    /// Initial step size / exploration, action units.
+    pub sigma0: f64,
+    /// Population (PI^BB; CMA-ES default when absent).
+    #[serde(default)]
+    pub population: Option<usize>,
+    /// Ball placement noise during the search, m.
+    #[serde(default)]
+    pub ball_noise_m: f64,
+    /// Trials of the final check.
+    pub check_trials: usize,
+    /// Ball placement noise of the check, m.
+    pub check_ball_noise_m: f64,
+}
+
+impl Job {
+    fn load(path: &Path) -> Result<Job> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let job: Job = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let bad = |field: &str, why: String| anyhow::anyhow!("{}: field `{field}`: {why}", path.display());
+        if job.optimizer != "cmaes" && job.optimizer != "pibb" {
+            return Err(bad("optimizer", format!("must be cmaes or pibb, got `{}`", job.optimizer)));
+        }
+        if job.threads == 0 {
+            return Err(bad("threads", "must be ≥ 1".into()));
+        }
+        if job.generations == 0 {
+            return Err(bad("generations", "must be ≥ 1".into()));
+        }
+        if !(job.sigma0.is_finite() && job.sigma0 > 0.0) {
+            return Err(bad("sigma0", format!("must be positive, got {}", job.sigma0)));
+        }
+        if !(job.ball_noise_m >= 0.0 && job.check_ball_noise_m >= 0.0) {
+            return Err(bad("ball_noise_m", "must be ≥ 0".into()));
+        }
+        if job.check_trials == 0 {
+            return Err(bad("check_trials", "must be ≥ 1".into()));
+        }
+        Ok(job)
+    }
+}
+
+fn env_config(noise: f64) -> KickEnvConfig {
+    KickEnvConfig { ball_noise_m: noise, ..Default::default() }
+}
+
+/// Reward of `x` in a fresh env (≈ 2 ms to build) reset with `seed`.
+fn episode(x: &[f64], seed: u64, noise: f64) -> nao_kick_env::StepResult {
+    let mut env = KickEnv::new(env_config(noise)).expect("the default env builds (checked before the run)");
+    env.reset(seed);
+    env.step(x).expect("actions from the optimiser have the right length and are finite")
+}
+
+/// Runs (or resumes) a job.
+pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
+    let job_path = if resume { out.join("job.toml") } else { config.map(Path::to_path_buf).ok_or_else(|| anyhow::anyhow!("--config FILE is needed"))? };
+    let job = Job::load(&job_path)?;
+    let env0 = KickEnv::new(env_config(job.ball_noise_m))?;
+    let d = env0.action_dim();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    if !resume {
+        write_atomic(&out.join("job.toml"), toml::to_string_pretty(&job)?.as_bytes())?;
+    }
+    let t0 = Instant::now();
+    let eval = Evaluator::new(job.threads, job.seed)?;
+    let noise = job.ball_noise_m;
+    let objective = move |x: &[f64], seed: u64| -episode(x, seed, noise).reward;
+    let limits = RunLimits { max_generations: job.generations, max_evaluations: usize::MAX, target: None };
+    let ck = out.join("checkpoint.json");
+    fn go<O: AskTell>(
+        opt: &mut O,
+        history: &mut Vec<GenerationRecord>,
+        eval: &Evaluator,
+        f: &(dyn Fn(&[f64], u64) -> f64 + Sync),
+        limits: RunLimits,
+        out: &Path,
+        ck: &Path,
+        budget: u64,
+    ) -> Result<nao_kick_optim::runner::RunOutcome> {
+        let mut log = CsvLog::new(&out.join("generations.csv"), history);
+        let mut bar = ProgressObserver::new(budget);
+        let observers: &mut [&mut dyn nao_kick_optim::runner::Observer] = &mut [&mut log, &mut bar];
+        Ok(runner::run(opt, history, eval, f, limits, observers, Some(ck))?)
+    }
+    let budget = (job.generations * job.population.unwrap_or(4 + (3.0 * (d as f64).ln()) as usize)) as u64;
+    let (outcome, history) = match job.optimizer.as_str() {
+        "cmaes" => {
+            let (mut o, mut h) = if resume {
+                let c: Checkpoint<CmaEs> = Checkpoint::load(&ck)?;
+                (c.optimizer, c.history)
+            } else {
+                let opts = CmaOptions { seed: job.seed, lambda: job.population, nan_policy: nao_kick_optim::NanPolicy::Error, ..Default::default() };
+                (CmaEs::new(&vec![0.0; d], job.sigma0, opts)?, Vec::new())
+            };
+            (go(&mut o, &mut h, &eval, &objective, limits, out, &ck, budget)?, h)
+        }
+        _ => {
+            let (mut o, mut h) = if resume {
+                let c: Checkpoint<Pibb> = Checkpoint::load(&ck)?;
+                (c.optimizer, c.history)
+            } else {
+                let opts = PibbOptions {
+                    seed: job.seed,
+                    population: job.population.unwrap_or(20),
+                    covariance: CovarianceUpdate::Adapt { learning_rate: 0.2 },
+                    ..Default::default()
+                };
+                (Pibb::new(&vec![0.0; d], job.sigma0, opts)?, Vec::new())
+            };
+            (go(&mut o, &mut h, &eval, &objective, limits, out, &ck, budget)?, h)
+        }
+    };
+    let search_s = t0.elapsed().as_secs_f64();
+    // the best kick and the imitated one, checked on noisy trials
+    let best = outcome.best_x.clone();
+    let kick_file = env0.kick_file_for(&best, &format!("{}_learned", job.optimizer), &format!("nao-kick optimize, job {}", job_path.display()))?;
+    let kick_path = out.join("best_kick.toml");
+    write_atomic(&kick_path, toml::to_string(&kick_file)?.as_bytes())?;
+    write_atomic(&out.join("best_weights.json"), serde_json::to_string_pretty(&json!({"action": best, "weights": env0.weights_for(&best)?}))?.as_bytes())?;
+    let check = |x: &[f64]| -> Vec<nao_kick_env::StepResult> {
+        let n = job.check_ball_noise_m;
+        let xs = vec![x.to_vec(); job.check_trials];
+        Evaluator::new(job.threads, job.seed ^ 0xC4EC).expect("threads checked").evaluate(0, &xs, move |x, s| episode(x, s, n))
+    };
+    let learned = check(&best);
+    let imitated = check(&vec![0.0; d]);
+    let stats = |r: &[nao_kick_env::StepResult]| {
+        let falls = r.iter().filter(|s| s.info.outcome.as_ref().is_none_or(|o| o.fell.is_some())).count();
+        let dist = r.iter().map(|s| s.info.outcome.as_ref().map_or(0.0, |o| o.ball_rest[0] - o.ball_start[0])).sum::<f64>() / r.len() as f64;
+        let zmp = r.iter().map(|s| s.info.outcome.as_ref().map_or(f64::INFINITY, |o| o.max_zmp_outside_m)).fold(0.0, f64::max);
+        (falls, dist, zmp)
+    };
+    let (lf, ld, lz) = stats(&learned);
+    let (imf, imd, _) = stats(&imitated);
+    convergence_plot(&history, &out.join("convergence.svg"))?;
+    let summary = json!({
+        "optimizer": job.optimizer,
+        "evaluations": outcome.evaluations,
+        "generations": outcome.generations,
+        "wall_seconds": t0.elapsed().as_secs_f64(),
+        "search_seconds": search_s,
+        "best_reward": -outcome.best_f,
+        "best_distance_m": ld,
+        "imitated_distance_m": imd,
+        "imitated_falls": imf,
+        "best_kick": kick_path.display().to_string(),
+        "check_trials": job.check_trials,
+        "check_falls": lf,
+        "check_mean_distance_m": ld,
+        "check_max_zmp_outside_m": lz,
+        "threads": job.threads,
+        "seed": job.seed,
+    });
+    write_atomic(&out.join("summary.json"), (serde_json::to_string_pretty(&summary)? + "\n").as_bytes())?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}
+
+fn convergence_plot(history: &[GenerationRecord], path: &Path) -> Result<()> {
+    use plotters::prelude::*;
+    if history.is_empty() {
+        return Ok(());
+    }
+    let best: Vec<(f64, f64)> = history.iter().map(|r| (r.evaluations as f64, -r.best_so_far)).collect();
+    let gen: Vec<(f64, f64)> = history.iter().map(|r| (r.evaluations as f64, -r.best)).collect();
+    let ymax = best.iter().chain(gen.iter()).map(|p| p.1).fold(0.1, f64::max) * 1.1;
+    let ymin = gen.iter().map(|p| p.1).fold(0.0, f64::min);
+    let xmax = best.last().map_or(1.0, |p| p.0);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (720, 440)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut c = ChartBuilder::on(&root)
+            .caption("kick optimisation: reward (≈ distance along the kick, m)", ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..xmax, ymin..ymax)?;
+        c.configure_mesh().x_desc("evaluations").y_desc("reward").draw()?;
+        c.draw_series(LineSeries::new(best, BLUE.stroke_width(2)))?.label("best so far").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE.stroke_width(2)));
+        c.draw_series(LineSeries::new(gen, RED.mix(0.6)))?.label("best of the generation").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED));
+        c.configure_series_labels().position(SeriesLabelPosition::LowerRight).background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        root.present()?;
+    }
+    write_atomic(path, svg.as_bytes())?;
+    Ok(())
+}
+
+/// Resolves `--config` / `--resume`.
+pub fn run(config: Option<PathBuf>, out: Option<PathBuf>, resume: Option<PathBuf>) -> Result<()> {
+    match (config, out, resume) {
+        (_, _, Some(dir)) => run_job(None, &dir, true),
+        (Some(c), Some(o), None) => run_job(Some(&c), &o, false),
+        (Some(c), None, None) => run_job(Some(&c), Path::new("runs/optimize"), false),
+        _ => bail!("give --config FILE [--out DIR], or --resume DIR"),
+    }
+}
