@@ -354,6 +354,29 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
     let t0 = Instant::now();
     let _fresh = World::new(cfg)?;
     let build_ms = t0.elapsed().as_secs_f64() * 1e3;
+    // whole kick evaluations (the imitated kick, ball to rest) on 1 and 2 threads
+    let kick_rate = |threads: usize| -> Result<f64> {
+        let eval = nao_kick_optim::eval::Evaluator::new(threads, 1)?;
+        let env = nao_kick_env::KickEnv::new(nao_kick_env::KickEnvConfig::default())?;
+        let xs = vec![vec![0.0; env.action_dim()]; 8];
+        let t0 = Instant::now();
+        let r = eval.evaluate(0, &xs, |x, s| {
+            let mut env = nao_kick_env::KickEnv::new(nao_kick_env::KickEnvConfig::default()).expect("default env");
+            env.reset(s);
+            env.step(x).map(|r| r.reward).unwrap_or(f64::NAN)
+        });
+        if r.iter().any(|v| !v.is_finite()) {
+            bail!("a benchmark kick failed");
+        }
+        Ok(xs.len() as f64 / t0.elapsed().as_secs_f64())
+    };
+    let mut one = Vec::new();
+    let mut two = Vec::new();
+    for _ in 0..repeats {
+        one.push(kick_rate(1)?);
+        two.push(kick_rate(2)?);
+    }
+    let (k1, k2) = (median(one), median(two));
     let (stand_rtf, swing_rtf, reset_us) = (median(stand), median(swing), median(resets));
     let out = json!({
         "model": cfg.robot.model,
@@ -365,6 +388,8 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
         "swing_steps_per_s": swing_rtf * steps_per_s,
         "reset_us": reset_us,
         "build_world_ms": build_ms,
+        "kick_evals_per_s_1thread": k1,
+        "kick_evals_per_s_2threads": k2,
         "repeats": repeats,
         "threads": 1,
     });
@@ -376,6 +401,7 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
         println!("  leg swing near ball (3 s): {:5.1}× real time  ({:.0} steps/s)", swing_rtf, swing_rtf * steps_per_s);
         println!("  reset from snapshot:     {:7.1} µs", reset_us);
         println!("  build world from config: {:7.1} ms", build_ms);
+        println!("  kick evaluations:        {:7.1}/s on 1 thread, {:.1}/s on 2 threads", k1, k2);
     }
     Ok(())
 }
