@@ -1,26 +1,12 @@
 //! Files written atomically: write to a temporary file beside the target, then rename.
 
 use crate::error::{Result, SimError};
-use std::io::Write;
 use std::path::Path;
 
-/// Writes `bytes` to `path` atomically (a reader never sees a half-written file).
+/// Writes `bytes` to `path` atomically (a reader never sees a half-written file); the one
+/// implementation lives in `nao_kick_optim::io`, this adds the simulator's error type.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |source| SimError::Io { path: path.to_path_buf(), source };
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(io)?;
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
+    nao_kick_optim::io::write_atomic(path, bytes).map_err(|source| SimError::Io { path: path.to_path_buf(), source })
 }
 
 #[cfg(test)]
