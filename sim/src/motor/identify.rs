@@ -9,7 +9,7 @@ use crate::config::WorldConfig;
 use crate::error::{Result, SimError};
 use crate::joints::{Joint, JointArray};
 use crate::world::World;
-use nao_kick_optim::cmaes::{CmaEs, CmaOptions};
+use nao_kick_optim::cmaes::{minimize, CmaOptions, Restarts};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -212,13 +212,17 @@ fn step_segments(rec: &Recording, joint: Joint, len: usize) -> Vec<(Vec<f64>, Ve
 
 /// The paper's cost J = Σ_s Σ_i 0.85^i (m(i) − s(i))², i counted from the step, first 3 skipped.
 pub fn step_cost(p: &MotorParams, disc: &Discretisation, segments: &[(Vec<f64>, Vec<f64>)]) -> f64 {
+    weighted_cost(p, disc, segments, 3)
+}
+
+fn weighted_cost(p: &MotorParams, disc: &Discretisation, segments: &[(Vec<f64>, Vec<f64>)], skip: usize) -> f64 {
     let mut j = 0.0;
     for (u, s) in segments {
         let m = simulate(p, disc, u, s[0]);
         let mut w = 1.0;
         for i in 1..s.len() {
             let step_index = i - 1;
-            if step_index >= 3 {
+            if step_index >= skip {
                 j += w * (m[i] - s[i]).powi(2);
             }
             w *= 0.85;
@@ -250,23 +254,16 @@ pub fn fit_joint(rec: &Recording, joint: Joint, delay_s: f64, seed: u64) -> Resu
     }
     let to_params = |x: &[f64]| MotorParams { t_s: x[0].exp(), d: x[1].exp(), k: 1.0, v_max_rad_s: x[2].exp(), delay_s };
     let x0 = [0.02f64.ln(), 1.0f64.ln(), 10.0f64.ln()];
-    let opts = CmaOptions { seed, max_fevals: Some(3000), tolfun: 1e-16, tolx: 1e-8, ..Default::default() };
-    let mut es = CmaEs::new(&x0, 1.0, opts).map_err(|e| SimError::InvalidInput(e.to_string()))?;
-    while es.stop().is_none() {
-        let xs = es.ask();
-        let v: Vec<f64> = xs
-            .iter()
-            .map(|x| {
-                // keep the search in a physical range: 1 ms < T < 1 s, 0.05 < D < 20, 0.1 < V < 200 rad/s
-                let lim = [(1e-3f64, 1.0f64), (0.05, 20.0), (0.1, 200.0)];
-                let out: f64 = x.iter().zip(lim).map(|(v, (lo, hi))| (lo.ln() - v).max(0.0) + (v - hi.ln()).max(0.0)).sum();
-                step_cost(&to_params(x), &disc, &segments) + out * 1e3
-            })
-            .collect();
-        es.tell(&v).map_err(|e| SimError::InvalidInput(e.to_string()))?;
-    }
-    let (x, f) = es.best();
-    Ok(Fit { params: to_params(x), cost: f, steps: segments.len(), evaluations: es.evaluations() })
+    let opts = CmaOptions { seed, max_fevals: Some(12_000), tolfun: 1e-16, tolx: 1e-8, ..Default::default() };
+    // keep the search in a physical range: 1 ms < T < 1 s, 0.05 < D < 20, 0.1 < V < 200 rad/s
+    let lim = [(1e-3f64, 1.0f64), (0.05, 20.0), (0.1, 200.0)];
+    let cost = |x: &[f64]| {
+        let out: f64 = x.iter().zip(lim).map(|(v, (lo, hi))| (lo.ln() - v).max(0.0) + (v - hi.ln()).max(0.0)).sum();
+        step_cost(&to_params(x), &disc, &segments) + out * 1e3
+    };
+    // IPOP restarts: the cost has local optima (a slow, lightly damped lag against a fast one)
+    let r = minimize(cost, &x0, 1.0, opts, Restarts::Ipop(4)).map_err(|e| SimError::InvalidInput(e.to_string()))?;
+    Ok(Fit { params: to_params(&r.x), cost: r.f, steps: segments.len(), evaluations: r.evaluations })
 }
 
 /// Prediction errors of one joint, degrees.
@@ -337,16 +334,21 @@ pub fn perturbed_robot(cfg: &WorldConfig, spread: f64, seed: u64) -> WorldConfig
     c
 }
 
-/// Fits (T, D, V_max) for every candidate dead time and keeps the one with the lowest J: the
-/// dead time is identified from the step responses themselves, which is robust where sensor
-/// noise makes the first changed reading come early.
+/// Fits (T, D, V_max) with the paper's J for every candidate dead time, and keeps the candidate
+/// whose fit best explains the whole response *including* the first samples that J skips (they
+/// are what tells one dead time from the next): the dead time is identified from the step
+/// responses themselves, which is robust where sensor noise makes the first changed reading come
+/// early.
 pub fn fit_joint_and_delay(rec: &Recording, joint: Joint, delays_s: &[f64], seed: u64) -> Result<Fit> {
-    let mut best: Option<Fit> = None;
+    let disc = Discretisation::default();
+    let segments = step_segments(rec, joint, 60);
+    let mut best: Option<(f64, Fit)> = None;
     for &d in delays_s {
         let f = fit_joint(rec, joint, d, seed)?;
-        if best.as_ref().is_none_or(|b| f.cost < b.cost) {
-            best = Some(f);
+        let full = weighted_cost(&f.params, &disc, &segments, 0);
+        if best.as_ref().is_none_or(|b| full < b.0) {
+            best = Some((full, f));
         }
     }
-    best.ok_or_else(|| SimError::InvalidInput("no candidate dead times".into()))
+    best.map(|b| b.1).ok_or_else(|| SimError::InvalidInput("no candidate dead times".into()))
 }
