@@ -81,7 +81,7 @@ enum Command {
     },
     /// Search the kick's DMP weights (CMA-ES or PI^BB on 2 cores) and check the best kick.
     Optimize {
-        /// Job file (configs/jobs/*.toml).
+        /// Job file (configs/jobs/*.toml); the shipped CMA-ES job when absent.
         #[arg(long)]
         config: Option<PathBuf>,
         /// Run folder.

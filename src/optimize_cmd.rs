@@ -39,11 +39,18 @@ pub struct Job {
     pub check_ball_noise_m: f64,
 }
 
+/// The shipped CMA-ES job, used when no `--config` is given.
+pub const DEFAULT_JOB: &str = include_str!("../configs/jobs/cmaes_kick.toml");
+
 impl Job {
     fn load(path: &Path) -> Result<Job> {
         let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let job: Job = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let bad = |field: &str, why: String| anyhow::anyhow!("{}: field `{field}`: {why}", path.display());
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    fn parse(text: &str, name: &str) -> Result<Job> {
+        let job: Job = toml::from_str(text).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        let bad = |field: &str, why: String| anyhow::anyhow!("{name}: field `{field}`: {why}");
         if job.optimizer != "cmaes" && job.optimizer != "pibb" {
             return Err(bad("optimizer", format!("must be cmaes or pibb, got `{}`", job.optimizer)));
         }
@@ -79,8 +86,12 @@ fn episode(x: &[f64], seed: u64, noise: f64) -> nao_kick_env::StepResult {
 
 /// Runs (or resumes) a job.
 pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
-    let job_path = if resume { out.join("job.toml") } else { config.map(Path::to_path_buf).ok_or_else(|| anyhow::anyhow!("--config FILE is needed"))? };
-    let job = Job::load(&job_path)?;
+    let job_path = if resume { Some(out.join("job.toml")) } else { config.map(Path::to_path_buf) };
+    let job = match &job_path {
+        Some(p) => Job::load(p)?,
+        None => Job::parse(DEFAULT_JOB, "<embedded configs/jobs/cmaes_kick.toml>")?,
+    };
+    let job_name = job_path.as_ref().map_or("<embedded configs/jobs/cmaes_kick.toml>".to_string(), |p| p.display().to_string());
     let env0 = KickEnv::new(env_config(job.ball_noise_m))?;
     let d = env0.action_dim();
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -139,7 +150,7 @@ pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
     let search_s = t0.elapsed().as_secs_f64();
     // the best kick and the imitated one, checked on noisy trials
     let best = outcome.best_x.clone();
-    let kick_file = env0.kick_file_for(&best, &format!("{}_learned", job.optimizer), &format!("nao-kick optimize, job {}", job_path.display()))?;
+    let kick_file = env0.kick_file_for(&best, &format!("{}_learned", job.optimizer), &format!("nao-kick optimize, job {job_name}"))?;
     let kick_path = out.join("best_kick.toml");
     write_atomic(&kick_path, toml::to_string(&kick_file)?.as_bytes())?;
     write_atomic(&out.join("best_weights.json"), serde_json::to_string_pretty(&json!({"action": best, "weights": env0.weights_for(&best)?}))?.as_bytes())?;
@@ -215,9 +226,8 @@ fn convergence_plot(history: &[GenerationRecord], path: &Path) -> Result<()> {
 /// Resolves `--config` / `--resume`.
 pub fn run(config: Option<PathBuf>, out: Option<PathBuf>, resume: Option<PathBuf>) -> Result<()> {
     match (config, out, resume) {
-        (_, _, Some(dir)) => run_job(None, &dir, true),
-        (Some(c), Some(o), None) => run_job(Some(&c), &o, false),
-        (Some(c), None, None) => run_job(Some(&c), Path::new("runs/optimize"), false),
-        _ => bail!("give --config FILE [--out DIR], or --resume DIR"),
+        (Some(_), _, Some(_)) => bail!("--resume DIR takes the job from DIR/job.toml; drop --config"),
+        (None, _, Some(dir)) => run_job(None, &dir, true),
+        (c, o, None) => run_job(c.as_deref(), o.as_deref().unwrap_or(Path::new("runs/optimize")), false),
     }
 }
