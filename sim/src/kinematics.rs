@@ -164,8 +164,19 @@ impl Kinematics {
     /// are met and a yaw that the fixed HipYawPitch cannot give is ignored. Errors when the
     /// target is out of reach or an angle leaves its limits.
     pub fn leg_ik(&self, side: Side, target: &Isometry3<f64>, hip_yaw_pitch: f64) -> Result<[f64; 6]> {
+        let q = self.solve_leg(side, target, hip_yaw_pitch)?;
+        for (j, v) in side.joints().iter().zip(q.iter()) {
+            let (lo, hi) = self.limits[j.index()];
+            if *v < lo - 1e-9 || *v > hi + 1e-9 {
+                return Err(SimError::InvalidInput(format!("leg IK: {} would be {:.3} rad, outside [{lo:.3}, {hi:.3}]", j.name(), v)));
+            }
+        }
+        Ok(q)
+    }
+
+    /// The geometric solution of [`Self::leg_ik`], without the joint-limit check.
+    fn solve_leg(&self, side: Side, target: &Isometry3<f64>, hip_yaw_pitch: f64) -> Result<[f64; 6]> {
         let si = if side == Side::Left { 0 } else { 1 };
-        let joints = side.joints();
         if !target.translation.vector.iter().all(|v| v.is_finite()) || !hip_yaw_pitch.is_finite() {
             return Err(SimError::InvalidInput("leg IK: non-finite target".into()));
         }
@@ -200,14 +211,7 @@ impl Kinematics {
         let alpha = (-m[(2, 0)]).atan2(m[(0, 0)]);
         let ankle_roll = (-m[(1, 2)]).atan2(m[(1, 1)]);
         let ankle_pitch = alpha - knee;
-        let q = [hip_yaw_pitch, roll, pitch, knee, ankle_pitch, ankle_roll];
-        for (j, v) in joints.iter().zip(q.iter()) {
-            let (lo, hi) = self.limits[j.index()];
-            if *v < lo - 1e-9 || *v > hi + 1e-9 {
-                return Err(SimError::InvalidInput(format!("leg IK: {} would be {:.3} rad, outside [{lo:.3}, {hi:.3}]", j.name(), v)));
-            }
-        }
-        Ok(q)
+        Ok([hip_yaw_pitch, roll, pitch, knee, ankle_pitch, ankle_roll])
     }
 
     /// Like [`Self::leg_ik`], but a target out of reach is pulled onto the reachable sphere and
@@ -226,16 +230,7 @@ impl Kinematics {
             t = hip * Isometry3::from_parts(Translation3::from(scaled), rel.rotation);
             changed = true;
         }
-        let mut q = match self.leg_ik(side, &t, hip_yaw_pitch) {
-            Ok(q) => q,
-            Err(_) => {
-                // only a limit can fail now: solve without the limit check, then clip
-                let mut lim = self.clone();
-                lim.limits = [(-10.0, 10.0); NUM_JOINTS];
-                changed = true;
-                lim.leg_ik(side, &t, hip_yaw_pitch)?
-            }
-        };
+        let mut q = self.solve_leg(side, &t, hip_yaw_pitch)?;
         for (j, v) in side.joints().iter().zip(q.iter_mut()) {
             let (lo, hi) = self.limits[j.index()];
             if *v < lo || *v > hi {
