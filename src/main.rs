@@ -360,11 +360,7 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
         let env = nao_kick_env::KickEnv::new(nao_kick_env::KickEnvConfig::default())?;
         let xs = vec![vec![0.0; env.action_dim()]; 8];
         let t0 = Instant::now();
-        let r = eval.evaluate(0, &xs, |x, s| {
-            let mut env = nao_kick_env::KickEnv::new(nao_kick_env::KickEnvConfig::default()).expect("default env");
-            env.reset(s);
-            env.step(x).map(|r| r.reward).unwrap_or(f64::NAN)
-        });
+        let r = eval.evaluate(0, &xs, |x, s| optimize_cmd::episode(x, s, 0.0).reward);
         if r.iter().any(|v| !v.is_finite()) {
             bail!("a benchmark kick failed");
         }

@@ -77,11 +77,24 @@ fn env_config(noise: f64) -> KickEnvConfig {
     KickEnvConfig { ball_noise_m: noise, ..Default::default() }
 }
 
-/// Reward of `x` in a fresh env (≈ 2 ms to build) reset with `seed`.
-fn episode(x: &[f64], seed: u64, noise: f64) -> nao_kick_env::StepResult {
-    let mut env = KickEnv::new(env_config(noise)).expect("the default env builds (checked before the run)");
-    env.reset(seed);
-    env.step(x).expect("actions from the optimiser have the right length and are finite")
+thread_local! {
+    /// One env per evaluation thread (by ball noise), built once: `reset` restores the world's
+    /// snapshot, which gives the same episode as a fresh env (tested).
+    static ENV: std::cell::RefCell<Option<(u64, KickEnv)>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Reward of `x` in this thread's env, reset with `seed`.
+pub fn episode(x: &[f64], seed: u64, noise: f64) -> nao_kick_env::StepResult {
+    ENV.with(|cell| {
+        let mut slot = cell.borrow_mut();
+        if slot.as_ref().is_none_or(|(n, _)| *n != noise.to_bits()) {
+            let env = KickEnv::new(env_config(noise)).expect("the default env builds (checked before the run)");
+            *slot = Some((noise.to_bits(), env));
+        }
+        let env = &mut slot.as_mut().expect("set above").1;
+        env.reset(seed);
+        env.step(x).expect("actions from the optimiser have the right length and are finite")
+    })
 }
 
 /// Runs (or resumes) a job.
