@@ -82,7 +82,8 @@ fn imitate(a: ImitateArgs) -> Result<()> {
         ridge: a.ridge,
         ..DmpSettings::default()
     };
-    let dmp = Dmp::imitate(&demo, &settings).with_context(|| format!("imitating {}", a.demo.display()))?;
+    let dmp = Dmp::imitate(&demo, &settings)
+        .with_context(|| format!("imitating {}", a.demo.display()))?;
     let mut exec = dmp.start();
     if let Some(g) = &a.goal {
         exec.set_goal(g).context("--goal")?;
@@ -127,15 +128,28 @@ fn imitate(a: ImitateArgs) -> Result<()> {
         "goal": {"y": dmp.goal, "yd": dmp.goal_velocity},
         "demo": a.demo.display().to_string(),
     });
-    write_atomic(&a.out.join("weights.json"), (serde_json::to_string_pretty(&weights)? + "\n").as_bytes())?;
-    println!("{} weights per dimension, τ = {:.3} s -> {}", dmp.settings.n_weights, dmp.tau, a.out.display());
+    write_atomic(
+        &a.out.join("weights.json"),
+        (serde_json::to_string_pretty(&weights)? + "\n").as_bytes(),
+    )?;
+    println!(
+        "{} weights per dimension, τ = {:.3} s -> {}",
+        dmp.settings.n_weights,
+        dmp.tau,
+        a.out.display()
+    );
     Ok(())
 }
 
 type Series = Vec<(String, Vec<(f64, f64)>)>;
 
 fn line_chart(path: &Path, title: &str, xlabel: &str, ylabel: &str, series: &Series) -> Result<()> {
-    let (mut xmin, mut xmax, mut ymin, mut ymax) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    let (mut xmin, mut xmax, mut ymin, mut ymax) = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
     for (_, pts) in series {
         for (x, y) in pts {
             xmin = xmin.min(*x);
@@ -155,15 +169,26 @@ fn line_chart(path: &Path, title: &str, xlabel: &str, ylabel: &str, series: &Ser
             .x_label_area_size(40)
             .y_label_area_size(60)
             .build_cartesian_2d(xmin..xmax, (ymin - pad)..(ymax + pad))?;
-        chart.configure_mesh().x_desc(xlabel).y_desc(ylabel).draw()?;
+        chart
+            .configure_mesh()
+            .x_desc(xlabel)
+            .y_desc(ylabel)
+            .draw()?;
         for (i, (name, pts)) in series.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
             chart
                 .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))?
                 .label(name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                });
         }
-        chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
         root.present()?;
     }
     write_atomic(path, svg.as_bytes())?;
@@ -174,17 +199,36 @@ fn line_chart(path: &Path, title: &str, xlabel: &str, ylabel: &str, series: &Ser
 /// and with A) for the 2015 demonstration, x over time.
 pub fn plot_dmp(demo_path: &Path, out: &Path) -> Result<()> {
     let demo = read_demo_csv(demo_path)?;
-    let dmp = Dmp::imitate(&demo, &DmpSettings { final_phase: 0.1, ..DmpSettings::default() })?;
+    let dmp = Dmp::imitate(
+        &demo,
+        &DmpSettings {
+            final_phase: 0.1,
+            ..DmpSettings::default()
+        },
+    )?;
     std::fs::create_dir_all(out)?;
-    let x_of = |r: &[(f64, Vec<f64>, Vec<f64>)]| -> Vec<(f64, f64)> { r.iter().map(|s| (s.0, s.1[0])).collect() };
-    let demo_x: Vec<(f64, f64)> = demo.t.iter().zip(&demo.y).map(|(t, y)| (*t, y[0])).collect();
+    let x_of = |r: &[(f64, Vec<f64>, Vec<f64>)]| -> Vec<(f64, f64)> {
+        r.iter().map(|s| (s.0, s.1[0])).collect()
+    };
+    let demo_x: Vec<(f64, f64)> = demo
+        .t
+        .iter()
+        .zip(&demo.y)
+        .map(|(t, y)| (*t, y[0]))
+        .collect();
     // Fig. 4a: goal position moved, before the start and during execution
     let mut series: Series = vec![("demonstration".into(), demo_x.clone())];
     let mut e = dmp.start();
-    series.push(("DMP, demonstrated goal".into(), x_of(&dmp.rollout(&mut e, dmp.tau))));
+    series.push((
+        "DMP, demonstrated goal".into(),
+        x_of(&dmp.rollout(&mut e, dmp.tau)),
+    ));
     let mut e = dmp.start();
     e.set_goal(&[dmp.goal[0] + 60.0, dmp.goal[1], dmp.goal[2]])?;
-    series.push(("goal +60 mm from the start".into(), x_of(&dmp.rollout(&mut e, dmp.tau))));
+    series.push((
+        "goal +60 mm from the start".into(),
+        x_of(&dmp.rollout(&mut e, dmp.tau)),
+    ));
     let mut e = dmp.start();
     let mut r = vec![(0.0, e.y.clone(), e.velocity())];
     for i in 0..96 {
@@ -195,16 +239,31 @@ pub fn plot_dmp(demo_path: &Path, out: &Path) -> Result<()> {
         r.push((e.time(), e.y.clone(), e.velocity()));
     }
     series.push(("goal +60 mm at t = 0.48 s".into(), x_of(&r)));
-    line_chart(&out.join("fig4a_goal_change.svg"), "Fig. 4a: changing the goal position", "t [s]", "x [mm]", &series)?;
+    line_chart(
+        &out.join("fig4a_goal_change.svg"),
+        "Fig. 4a: changing the goal position",
+        "t [s]",
+        "x [mm]",
+        &series,
+    )?;
     // Fig. 4b: temporal scaling
     let mut series: Series = Vec::new();
     for k in [0.5, 1.0, 2.0] {
         let mut e = dmp.scaled_start(k)?;
         series.push((format!("τ × {k}"), x_of(&dmp.rollout(&mut e, k * dmp.tau))));
     }
-    line_chart(&out.join("fig4b_temporal_scaling.svg"), "Fig. 4b: temporal scaling", "t [s]", "x [mm]", &series)?;
+    line_chart(
+        &out.join("fig4b_temporal_scaling.svg"),
+        "Fig. 4b: temporal scaling",
+        "t [s]",
+        "x [mm]",
+        &series,
+    )?;
     // Fig. 5: new goal velocity without and with A
-    for (name, use_a) in [("fig5a_goal_velocity_without_A.svg", false), ("fig5b_goal_velocity_with_A.svg", true)] {
+    for (name, use_a) in [
+        ("fig5a_goal_velocity_without_A.svg", false),
+        ("fig5b_goal_velocity_with_A.svg", true),
+    ] {
         let mut series: Series = Vec::new();
         for f in [0.0, 0.5, 1.0, 1.5] {
             let gx = f * dmp.goal_velocity[0];
@@ -213,9 +272,16 @@ pub fn plot_dmp(demo_path: &Path, out: &Path) -> Result<()> {
             if !use_a {
                 e.set_a_scale(&[1.0; 3])?;
             }
-            series.push((format!("ġx = {gx:.0} mm/s"), x_of(&dmp.rollout(&mut e, dmp.tau))));
+            series.push((
+                format!("ġx = {gx:.0} mm/s"),
+                x_of(&dmp.rollout(&mut e, dmp.tau)),
+            ));
         }
-        let title = if use_a { "Fig. 5b: new goal velocity, forcing term scaled by A" } else { "Fig. 5a: new goal velocity, no scaling" };
+        let title = if use_a {
+            "Fig. 5b: new goal velocity, forcing term scaled by A"
+        } else {
+            "Fig. 5a: new goal velocity, no scaling"
+        };
         line_chart(&out.join(name), title, "t [s]", "x [mm]", &series)?;
     }
     println!("wrote Fig. 4a/4b and 5a/5b SVGs -> {}", out.display());

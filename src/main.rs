@@ -17,7 +17,11 @@ mod optim_cmd;
 mod optimize_cmd;
 
 #[derive(Parser)]
-#[command(name = "nao-kick", version, about = "NAO kick motions with DMPs: simulation, balance, black-box optimisation")]
+#[command(
+    name = "nao-kick",
+    version,
+    about = "NAO kick motions with DMPs: simulation, balance, black-box optimisation"
+)]
 struct Cli {
     /// World config (TOML); the embedded configs/world.toml when absent.
     #[arg(long, global = true)]
@@ -106,7 +110,10 @@ enum Command {
     /// Plot the paper's Fig. 4 and Fig. 5 for the 2015 kick demonstration (SVG).
     PlotDmp {
         /// Demonstration CSV.
-        #[arg(long, default_value = "../shared/reference/kicks/judy_kick_demo_2015.csv")]
+        #[arg(
+            long,
+            default_value = "../shared/reference/kicks/judy_kick_demo_2015.csv"
+        )]
         demo: PathBuf,
         /// Output folder.
         #[arg(long, default_value = "runs/plot-dmp")]
@@ -216,7 +223,11 @@ fn main() -> Result<()> {
         Some(other) => bail!("--model must be `legs` or `full`, got `{other}`"),
     }
     match cli.command {
-        Command::Stand { seconds, out, no_servos } => {
+        Command::Stand {
+            seconds,
+            out,
+            no_servos,
+        } => {
             if !(seconds.is_finite() && seconds > 0.0) {
                 bail!("--seconds must be a positive number, got {seconds}");
             }
@@ -255,34 +266,89 @@ fn main() -> Result<()> {
                 speed,
                 s.rest_distance_m,
                 s.rest_time_s,
-                if s.came_to_rest { "" } else { " (still rolling at the time limit)" }
+                if s.came_to_rest {
+                    ""
+                } else {
+                    " (still rolling at the time limit)"
+                }
             );
             if let Some(out) = out {
                 write_json(&out.join("summary.json"), &serde_json::to_value(&s)?)?;
             }
         }
         Command::Dmp(cmd) => dmp_cmd::run(cmd)?,
-        Command::Kick { kick, leg, trials, seed, no_balance, dmp, out } => {
-            kick_cmd::run(kick_cmd::KickArgs { kick, leg, trials, seed, no_balance, dmp, out }, &cfg)?
-        }
-        Command::Optimize { config, out, resume } => optimize_cmd::run(config, out, resume)?,
+        Command::Kick {
+            kick,
+            leg,
+            trials,
+            seed,
+            no_balance,
+            dmp,
+            out,
+        } => kick_cmd::run(
+            kick_cmd::KickArgs {
+                kick,
+                leg,
+                trials,
+                seed,
+                no_balance,
+                dmp,
+                out,
+            },
+            &cfg,
+        )?,
+        Command::Optimize {
+            config,
+            out,
+            resume,
+        } => optimize_cmd::run(config, out, resume)?,
         Command::ImitateKick { kick, out } => {
             let text = match &kick {
-                Some(p) => std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+                Some(p) => std::fs::read_to_string(p)
+                    .with_context(|| format!("reading {}", p.display()))?,
                 None => kick_cmd::DEFAULT_SIM_KICK.to_string(),
             };
-            let name = kick.as_ref().map_or("<embedded configs/kicks/sim_forward.toml>".to_string(), |p| p.display().to_string());
+            let name = kick.as_ref().map_or(
+                "<embedded configs/kicks/sim_forward.toml>".to_string(),
+                |p| p.display().to_string(),
+            );
             let bez = nao_kick_sim::motion::bezier::BezierKick::from_toml_str(&text, &name)?;
-            let k = nao_kick_sim::motion::dmp_kick::DmpKick::imitate(&bez, &kick_cmd::kick_dmp_settings())?;
+            let k = nao_kick_sim::motion::dmp_kick::DmpKick::imitate(
+                &bez,
+                &kick_cmd::kick_dmp_settings(),
+            )?;
             write_atomic(&out, k.to_toml()?.as_bytes())?;
-            println!("DMP imitation of {} ({} weights per dimension) -> {}", bez.spec.name, k.file.dmp.settings.n_weights, out.display());
+            println!(
+                "DMP imitation of {} ({} weights per dimension) -> {}",
+                bez.spec.name,
+                k.file.dmp.settings.n_weights,
+                out.display()
+            );
         }
         Command::Motor(cmd) => motor_cmd::run(cmd, &cfg)?,
-        Command::Bbob { function, dim, runs, seed, target, optimizer, restarts } => {
+        Command::Bbob {
+            function,
+            dim,
+            runs,
+            seed,
+            target,
+            optimizer,
+            restarts,
+        } => {
             let v = optim_cmd::bbob(&function, dim, runs, seed, target, &optimizer, restarts)?;
             println!("{}", serde_json::to_string(&v)?);
         }
-        Command::BbobRun { function, dim, seed, optimizer, threads, slow_ms, max_evals, checkpoint, resume } => {
+        Command::BbobRun {
+            function,
+            dim,
+            seed,
+            optimizer,
+            threads,
+            slow_ms,
+            max_evals,
+            checkpoint,
+            resume,
+        } => {
             let v = optim_cmd::bbob_run(optim_cmd::BbobRun {
                 function: &function,
                 dim,
@@ -296,7 +362,11 @@ fn main() -> Result<()> {
             })?;
             println!("{}", serde_json::to_string(&v)?);
         }
-        Command::BenchOptim { dim, json: as_json, parallel_ms } => {
+        Command::BenchOptim {
+            dim,
+            json: as_json,
+            parallel_ms,
+        } => {
             let mut v = optim_cmd::bench_optim(dim)?;
             if let Some(ms) = parallel_ms {
                 v["parallel"] = optim_cmd::bench_parallel(ms, 20)?;
@@ -318,7 +388,10 @@ fn main() -> Result<()> {
             }
         }
         Command::PlotDmp { demo, out } => dmp_cmd::plot_dmp(&demo, &out)?,
-        Command::Bench { json: as_json, repeats } => bench(&cfg, as_json, repeats.max(1))?,
+        Command::Bench {
+            json: as_json,
+            repeats,
+        } => bench(&cfg, as_json, repeats.max(1))?,
     }
     Ok(())
 }
@@ -392,12 +465,26 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
     if as_json {
         println!("{}", serde_json::to_string(&out)?);
     } else {
-        println!("model {:?}, dt {} s, {} substep(s), one core, median of {repeats}", cfg.robot.model, cfg.physics.dt_s, cfg.physics.substeps);
-        println!("  stand (10 s):            {:7.1}× real time  ({:.0} steps/s)", stand_rtf, stand_rtf * steps_per_s);
-        println!("  leg swing near ball (3 s): {:5.1}× real time  ({:.0} steps/s)", swing_rtf, swing_rtf * steps_per_s);
+        println!(
+            "model {:?}, dt {} s, {} substep(s), one core, median of {repeats}",
+            cfg.robot.model, cfg.physics.dt_s, cfg.physics.substeps
+        );
+        println!(
+            "  stand (10 s):            {:7.1}× real time  ({:.0} steps/s)",
+            stand_rtf,
+            stand_rtf * steps_per_s
+        );
+        println!(
+            "  leg swing near ball (3 s): {:5.1}× real time  ({:.0} steps/s)",
+            swing_rtf,
+            swing_rtf * steps_per_s
+        );
         println!("  reset from snapshot:     {:7.1} µs", reset_us);
         println!("  build world from config: {:7.1} ms", build_ms);
-        println!("  kick evaluations:        {:7.1}/s on 1 thread, {:.1}/s on 2 threads", k1, k2);
+        println!(
+            "  kick evaluations:        {:7.1}/s on 1 thread, {:.1}/s on 2 threads",
+            k1, k2
+        );
     }
     Ok(())
 }

@@ -4,8 +4,9 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use nao_kick_sim::io::write_atomic;
 use nao_kick_sim::motor::identify::{
-    fit_joint_and_delay, leg_motors, measure_delays, perturbed_robot, prediction_errors, simulate_delay_experiment,
-    simulate_step_responses, simulate_walking, DelayStats, PredictionError,
+    fit_joint_and_delay, leg_motors, measure_delays, perturbed_robot, prediction_errors,
+    simulate_delay_experiment, simulate_step_responses, simulate_walking, DelayStats,
+    PredictionError,
 };
 use nao_kick_sim::motor::model::{MotorFile, MotorParams};
 use nao_kick_sim::motor::Recording;
@@ -91,7 +92,14 @@ fn delay(s: Source, cfg: &WorldConfig) -> Result<()> {
     if s.trials == 0 {
         bail!("--trials must be ≥ 1");
     }
-    let rec = source_data(&s, || Ok(simulate_delay_experiment(cfg, &leg_motors(), s.trials, s.seed)?))?;
+    let rec = source_data(&s, || {
+        Ok(simulate_delay_experiment(
+            cfg,
+            &leg_motors(),
+            s.trials,
+            s.seed,
+        )?)
+    })?;
     let delays = measure_delays(&rec);
     if delays.is_empty() {
         bail!("no step commands found in the data");
@@ -102,13 +110,34 @@ fn delay(s: Source, cfg: &WorldConfig) -> Result<()> {
     }
     let mut js = serde_json::Map::new();
     let mut csv = String::from("joint,steps,mode_s,mean_s,not_seen\n");
-    let mut md = String::from("| joint | steps | mode (ms) | mean (ms) | never seen |\n|---|---|---|---|---|\n");
+    let mut md = String::from(
+        "| joint | steps | mode (ms) | mean (ms) | never seen |\n|---|---|---|---|---|\n",
+    );
     for (j, d) in &delays {
         js.insert(j.name().into(), json!({"mode_s": d.mode_s, "mean_s": d.mean_s, "steps": d.samples_s.len(), "not_seen": d.not_seen}));
-        let _ = writeln!(csv, "{},{},{},{},{}", j.name(), d.samples_s.len(), d.mode_s, d.mean_s, d.not_seen);
-        let _ = writeln!(md, "| {} | {} | {:.0} | {:.1} | {} |", j.name(), d.samples_s.len(), d.mode_s * 1e3, d.mean_s * 1e3, d.not_seen);
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{}",
+            j.name(),
+            d.samples_s.len(),
+            d.mode_s,
+            d.mean_s,
+            d.not_seen
+        );
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.0} | {:.1} | {} |",
+            j.name(),
+            d.samples_s.len(),
+            d.mode_s * 1e3,
+            d.mean_s * 1e3,
+            d.not_seen
+        );
     }
-    write_atomic(&s.out.join("delays.json"), (serde_json::to_string_pretty(&js)? + "\n").as_bytes())?;
+    write_atomic(
+        &s.out.join("delays.json"),
+        (serde_json::to_string_pretty(&js)? + "\n").as_bytes(),
+    )?;
     write_atomic(&s.out.join("delays.csv"), csv.as_bytes())?;
     write_atomic(&s.out.join("delays.md"), md.as_bytes())?;
     histograms(&s.out.join("delay_histograms.svg"), &delays)?;
@@ -131,13 +160,25 @@ fn histograms(path: &Path, delays: &BTreeMap<Joint, DelayStats>) -> Result<()> {
             }
             let ymax = counts.values().copied().max().unwrap_or(1) + 1;
             let mut chart = ChartBuilder::on(area)
-                .caption(format!("{} (mode {:.0} ms)", j.name(), d.mode_s * 1e3), ("sans-serif", 16))
+                .caption(
+                    format!("{} (mode {:.0} ms)", j.name(), d.mode_s * 1e3),
+                    ("sans-serif", 16),
+                )
                 .margin(8)
                 .x_label_area_size(30)
                 .y_label_area_size(35)
                 .build_cartesian_2d(0i64..80i64, 0u32..ymax)?;
-            chart.configure_mesh().x_desc("delay [ms]").y_desc("steps").disable_x_mesh().draw()?;
-            chart.draw_series(counts.iter().map(|(ms, c)| Rectangle::new([(*ms - 4, 0), (*ms + 4, *c)], BLUE.filled())))?;
+            chart
+                .configure_mesh()
+                .x_desc("delay [ms]")
+                .y_desc("steps")
+                .disable_x_mesh()
+                .draw()?;
+            chart.draw_series(
+                counts
+                    .iter()
+                    .map(|(ms, c)| Rectangle::new([(*ms - 4, 0), (*ms + 4, *c)], BLUE.filled())),
+            )?;
         }
         root.present()?;
     }
@@ -150,8 +191,14 @@ fn write_params(out: &Path, params: &BTreeMap<Joint, MotorParams>, source: &str)
     for (j, p) in params {
         js.insert(j.name().into(), json!({"T_s": p.t_s, "D": p.d, "K": p.k, "v_max_rad_s": p.v_max_rad_s, "delay_s": p.delay_s}));
     }
-    write_atomic(&out.join("params.json"), (serde_json::to_string_pretty(&js)? + "\n").as_bytes())?;
-    write_atomic(&out.join("motors.toml"), MotorFile::to_toml(source, params).as_bytes())?;
+    write_atomic(
+        &out.join("params.json"),
+        (serde_json::to_string_pretty(&js)? + "\n").as_bytes(),
+    )?;
+    write_atomic(
+        &out.join("motors.toml"),
+        MotorFile::to_toml(source, params).as_bytes(),
+    )?;
     Ok(())
 }
 
@@ -162,18 +209,37 @@ fn fit_all(rec: &Recording, seed: u64) -> Result<(BTreeMap<Joint, MotorParams>, 
     for j in rec.joints() {
         // candidates around the delay histogram's mode, in 10 ms steps; the fit picks the best J
         let mode = delays.get(&j).map_or(0.03, |d| d.mode_s);
-        let candidates: Vec<f64> = (-2..=2).map(|k| mode + 0.01 * k as f64).filter(|d| *d >= 0.0).collect();
+        let candidates: Vec<f64> = (-2..=2)
+            .map(|k| mode + 0.01 * k as f64)
+            .filter(|d| *d >= 0.0)
+            .collect();
         let f = fit_joint_and_delay(rec, j, &candidates, seed)?;
         let delay = f.params.delay_s;
         let p = f.params;
-        let _ = writeln!(md, "| {} | {} | {:.0} | {:.2} | {:.3} | {:.2} | {:.3e} |", j.name(), f.steps, delay * 1e3, p.t_s * 1e3, p.d, p.v_max_rad_s, f.cost);
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.0} | {:.2} | {:.3} | {:.2} | {:.3e} |",
+            j.name(),
+            f.steps,
+            delay * 1e3,
+            p.t_s * 1e3,
+            p.d,
+            p.v_max_rad_s,
+            f.cost
+        );
         params.insert(j, p);
     }
     Ok((params, md))
 }
 
 fn fit(s: Source, cfg: &WorldConfig) -> Result<()> {
-    let rec = source_data(&s, || Ok(simulate_step_responses(cfg, &leg_motors(), &[0.05, 0.1, 0.2, 0.4])?))?;
+    let rec = source_data(&s, || {
+        Ok(simulate_step_responses(
+            cfg,
+            &leg_motors(),
+            &[0.05, 0.1, 0.2, 0.4],
+        )?)
+    })?;
     let (params, md) = fit_all(&rec, s.seed)?;
     std::fs::create_dir_all(&s.out)?;
     if s.simulate {
@@ -190,13 +256,21 @@ fn fit(s: Source, cfg: &WorldConfig) -> Result<()> {
 }
 
 fn load_params(path: &Path) -> Result<BTreeMap<Joint, MotorParams>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     if path.extension().is_some_and(|e| e == "toml") {
         return Ok(MotorFile::parse(&text, &path.display().to_string())?);
     }
-    let v: BTreeMap<String, MotorParams> = serde_json::from_str(&text).with_context(|| format!("{}: not a params.json", path.display()))?;
+    let v: BTreeMap<String, MotorParams> = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a params.json", path.display()))?;
     v.into_iter()
-        .map(|(k, p)| Ok((Joint::from_name(&k).ok_or_else(|| anyhow::anyhow!("{}: unknown joint `{k}`", path.display()))?, p)))
+        .map(|(k, p)| {
+            Ok((
+                Joint::from_name(&k)
+                    .ok_or_else(|| anyhow::anyhow!("{}: unknown joint `{k}`", path.display()))?,
+                p,
+            ))
+        })
         .collect()
 }
 
@@ -204,8 +278,25 @@ fn table1(errors: &BTreeMap<Joint, PredictionError>) -> (String, String) {
     let mut md = String::from("| joint | model: mean abs error (°) | variance (°²) | last measured (°) | command reached (°) |\n|---|---|---|---|---|\n");
     let mut csv = String::from("joint,model_mean_deg,model_var_deg2,last_measured_mean_deg,command_reached_mean_deg,samples\n");
     for (j, e) in errors {
-        let _ = writeln!(md, "| {} | {:.3} | {:.4} | {:.3} | {:.3} |", j.name(), e.model_mean_deg, e.model_var_deg2, e.last_measured_mean_deg, e.command_reached_mean_deg);
-        let _ = writeln!(csv, "{},{},{},{},{},{}", j.name(), e.model_mean_deg, e.model_var_deg2, e.last_measured_mean_deg, e.command_reached_mean_deg, e.samples);
+        let _ = writeln!(
+            md,
+            "| {} | {:.3} | {:.4} | {:.3} | {:.3} |",
+            j.name(),
+            e.model_mean_deg,
+            e.model_var_deg2,
+            e.last_measured_mean_deg,
+            e.command_reached_mean_deg
+        );
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{}",
+            j.name(),
+            e.model_mean_deg,
+            e.model_var_deg2,
+            e.last_measured_mean_deg,
+            e.command_reached_mean_deg,
+            e.samples
+        );
     }
     let avg = errors.values().map(|e| e.model_mean_deg).sum::<f64>() / errors.len().max(1) as f64;
     let _ = writeln!(md, "| **average** | {avg:.3} | | | |");
@@ -215,7 +306,10 @@ fn table1(errors: &BTreeMap<Joint, PredictionError>) -> (String, String) {
 fn evaluate(a: EvalArgs, cfg: &WorldConfig) -> Result<()> {
     std::fs::create_dir_all(&a.out)?;
     if let Some(data) = &a.data {
-        let p = a.params.as_ref().ok_or_else(|| anyhow::anyhow!("--data needs --params FILE"))?;
+        let p = a
+            .params
+            .as_ref()
+            .ok_or_else(|| anyhow::anyhow!("--data needs --params FILE"))?;
         let params = load_params(p)?;
         let rec = Recording::read(data)?;
         let (md, csv) = table1(&prediction_errors(&rec, &params, 3));
@@ -230,7 +324,11 @@ fn evaluate(a: EvalArgs, cfg: &WorldConfig) -> Result<()> {
     eprintln!("fitting robot 0 on step responses …");
     let steps = simulate_step_responses(cfg, &leg_motors(), &[0.05, 0.1, 0.2, 0.4])?;
     let (params, fit_md) = fit_all(&steps, a.seed)?;
-    write_params(&a.out, &params, "nao-kick motor evaluate --simulate: robot 0")?;
+    write_params(
+        &a.out,
+        &params,
+        "nao-kick motor evaluate --simulate: robot 0",
+    )?;
     write_atomic(&a.out.join("fit.md"), fit_md.as_bytes())?;
     eprintln!("Table 1: 5 s walking-like motion on robot 0 …");
     let walk = simulate_walking(cfg, 5.0, a.seed)?;
@@ -239,18 +337,29 @@ fn evaluate(a: EvalArgs, cfg: &WorldConfig) -> Result<()> {
     write_atomic(&a.out.join("table1.md"), md1.as_bytes())?;
     write_atomic(&a.out.join("table1.csv"), csv1.as_bytes())?;
     eprintln!("Table 2: robot 0's parameters on 5 other robots …");
-    let mut md2 = String::from("| robot | servo gains | average error (°) | worst joint (°) |\n|---|---|---|---|\n");
+    let mut md2 = String::from(
+        "| robot | servo gains | average error (°) | worst joint (°) |\n|---|---|---|---|\n",
+    );
     let mut csv2 = String::from("robot,average_error_deg,worst_joint,worst_error_deg\n");
     for r in 0..=5u64 {
         let (robot_cfg, note) = if r == 0 {
             (cfg.clone(), "as fitted".to_string())
         } else {
-            (perturbed_robot(cfg, a.spread, a.seed * 100 + r), format!("kp, kd × U(1 ± {})", a.spread))
+            (
+                perturbed_robot(cfg, a.spread, a.seed * 100 + r),
+                format!("kp, kd × U(1 ± {})", a.spread),
+            )
         };
         let walk = simulate_walking(&robot_cfg, 5.0, a.seed)?;
         let e = prediction_errors(&walk, &params, 3);
         let avg = e.values().map(|x| x.model_mean_deg).sum::<f64>() / e.len() as f64;
-        let (wj, we) = e.iter().map(|(j, x)| (*j, x.model_mean_deg)).fold((Joint::LKneePitch, 0.0), |b, x| if x.1 > b.1 { x } else { b });
+        let (wj, we) =
+            e.iter()
+                .map(|(j, x)| (*j, x.model_mean_deg))
+                .fold(
+                    (Joint::LKneePitch, 0.0),
+                    |b, x| if x.1 > b.1 { x } else { b },
+                );
         let _ = writeln!(md2, "| {r} | {note} | {avg:.3} | {} {we:.3} |", wj.name());
         let _ = writeln!(csv2, "{r},{avg},{},{we}", wj.name());
     }

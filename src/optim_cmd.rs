@@ -8,16 +8,50 @@ use serde_json::json;
 use std::time::Instant;
 
 /// Evaluations one run needs to reach `target`, or None.
-fn run_to_target(optimizer: &str, inst: &BbobInstance, n: usize, seed: u64, target: f64, budget: usize, restarts: usize) -> Result<(Option<usize>, usize, usize)> {
+fn run_to_target(
+    optimizer: &str,
+    inst: &BbobInstance,
+    n: usize,
+    seed: u64,
+    target: f64,
+    budget: usize,
+    restarts: usize,
+) -> Result<(Option<usize>, usize, usize)> {
     match optimizer {
         "cmaes" => {
             // IPOP restarts are only used when a run stops without reaching the target
-            let opts = CmaOptions { ftarget: Some(target), max_fevals: Some(budget), seed, ..Default::default() };
-            let r = nao_kick_optim::cmaes::minimize(|x| inst.eval(x), &vec![0.0; n], 2.0, opts, Restarts::Ipop(restarts))?;
-            Ok((if r.f <= target { Some(r.evaluations) } else { None }, r.evaluations, r.restarts))
+            let opts = CmaOptions {
+                ftarget: Some(target),
+                max_fevals: Some(budget),
+                seed,
+                ..Default::default()
+            };
+            let r = nao_kick_optim::cmaes::minimize(
+                |x| inst.eval(x),
+                &vec![0.0; n],
+                2.0,
+                opts,
+                Restarts::Ipop(restarts),
+            )?;
+            Ok((
+                if r.f <= target {
+                    Some(r.evaluations)
+                } else {
+                    None
+                },
+                r.evaluations,
+                r.restarts,
+            ))
         }
         "pibb" => {
-            let mut pibb = nao_kick_optim::pibb::Pibb::new(&vec![0.0; n], 2.0, nao_kick_optim::pibb::PibbOptions { seed, ..Default::default() })?;
+            let mut pibb = nao_kick_optim::pibb::Pibb::new(
+                &vec![0.0; n],
+                2.0,
+                nao_kick_optim::pibb::PibbOptions {
+                    seed,
+                    ..Default::default()
+                },
+            )?;
             let mut evals = 0;
             while evals < budget {
                 let xs = pibb.ask();
@@ -37,9 +71,18 @@ fn run_to_target(optimizer: &str, inst: &BbobInstance, n: usize, seed: u64, targ
 }
 
 /// Runs `runs` seeded runs of one BBOB function and returns the JSON summary.
-pub fn bbob(function: &str, dim: usize, runs: usize, seed: u64, target: f64, optimizer: &str, restarts: usize) -> Result<serde_json::Value> {
-    let f = BbobFunction::from_name(function)
-        .ok_or_else(|| anyhow::anyhow!("--function must be sphere, rosenbrock or ellipsoid, got `{function}`"))?;
+pub fn bbob(
+    function: &str,
+    dim: usize,
+    runs: usize,
+    seed: u64,
+    target: f64,
+    optimizer: &str,
+    restarts: usize,
+) -> Result<serde_json::Value> {
+    let f = BbobFunction::from_name(function).ok_or_else(|| {
+        anyhow::anyhow!("--function must be sphere, rosenbrock or ellipsoid, got `{function}`")
+    })?;
     if dim == 0 || runs == 0 {
         bail!("--dim and --runs must be ≥ 1");
     }
@@ -53,7 +96,15 @@ pub fn bbob(function: &str, dim: usize, runs: usize, seed: u64, target: f64, opt
     let t0 = Instant::now();
     for r in 0..runs {
         let inst = BbobInstance::new(f, dim, mix64(seed ^ (r as u64 + 1)));
-        let (hit, used, restarted) = run_to_target(optimizer, &inst, dim, mix64(seed.wrapping_add(1000 + r as u64)), target, budget, restarts)?;
+        let (hit, used, restarted) = run_to_target(
+            optimizer,
+            &inst,
+            dim,
+            mix64(seed.wrapping_add(1000 + r as u64)),
+            target,
+            budget,
+            restarts,
+        )?;
         if restarted > 0 {
             runs_restarted += 1;
         }
@@ -84,14 +135,19 @@ pub fn bbob(function: &str, dim: usize, runs: usize, seed: u64, target: f64, opt
 pub fn bench_optim(dim: usize) -> Result<serde_json::Value> {
     let default = ask_tell_us(dim, 1.0)?;
     let lazy5 = ask_tell_us(dim, 5.0)?;
-    Ok(json!({"dim": dim, "lambda": default.1, "ask_tell_us": default.0, "ask_tell_us_gap5": lazy5.0}))
+    Ok(
+        json!({"dim": dim, "lambda": default.1, "ask_tell_us": default.0, "ask_tell_us_gap5": lazy5.0}),
+    )
 }
 
 fn ask_tell_us(dim: usize, gap_factor: f64) -> Result<(f64, usize)> {
     if dim == 0 {
         bail!("--dim must be ≥ 1");
     }
-    let opts = || CmaOptions { eigen_gap_factor: gap_factor, ..Default::default() };
+    let opts = || CmaOptions {
+        eigen_gap_factor: gap_factor,
+        ..Default::default()
+    };
     let mut batches = Vec::new();
     let mut es = CmaEs::new(&vec![1.0; dim], 0.5, opts())?;
     let iters = (20_000 / dim).clamp(50, 2000);
@@ -121,9 +177,11 @@ impl ProgressObserver {
     pub fn new(total: u64) -> Self {
         let bar = indicatif::ProgressBar::new(total);
         bar.set_style(
-            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} evals  {msg}  ETA {eta}")
-                .expect("valid template")
-                .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} evals  {msg}  ETA {eta}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
         );
         ProgressObserver { bar }
     }
@@ -132,7 +190,10 @@ impl ProgressObserver {
 impl nao_kick_optim::runner::Observer for ProgressObserver {
     fn on_generation(&mut self, r: &nao_kick_optim::runner::GenerationRecord, _values: &[f64]) {
         self.bar.set_position(r.evaluations as u64);
-        self.bar.set_message(format!("gen {}  best {:.3e}  σ {:.2e}", r.generation, r.best_so_far, r.sigma));
+        self.bar.set_message(format!(
+            "gen {}  best {:.3e}  σ {:.2e}",
+            r.generation, r.best_so_far, r.sigma
+        ));
     }
 }
 
@@ -172,14 +233,19 @@ pub fn bbob_run(o: BbobRun) -> Result<serde_json::Value> {
     use nao_kick_optim::eval::Evaluator;
     use nao_kick_optim::pibb::{Pibb, PibbOptions};
     use nao_kick_optim::runner::{run, AskTell, Checkpoint, RunLimits};
-    let f = BbobFunction::from_name(o.function).ok_or_else(|| anyhow::anyhow!("unknown function `{}`", o.function))?;
+    let f = BbobFunction::from_name(o.function)
+        .ok_or_else(|| anyhow::anyhow!("unknown function `{}`", o.function))?;
     let inst = BbobInstance::new(f, o.dim, mix64(o.seed ^ 1));
     let slow = o.slow_ms;
     let objective = move |x: &[f64], _seed: u64| {
         busy_wait(slow);
         inst.eval(x)
     };
-    let limits = RunLimits { max_generations: usize::MAX, max_evaluations: o.max_evals, target: Some(1e-8) };
+    let limits = RunLimits {
+        max_generations: usize::MAX,
+        max_evaluations: o.max_evals,
+        target: Some(1e-8),
+    };
     let t0 = Instant::now();
     fn go<O: AskTell>(
         mut opt: O,
@@ -192,27 +258,87 @@ pub fn bbob_run(o: BbobRun) -> Result<serde_json::Value> {
     ) -> Result<nao_kick_optim::runner::RunOutcome> {
         let eval = Evaluator::new(threads, seed)?;
         let mut bar = ProgressObserver::new(limits.max_evaluations as u64);
-        Ok(run(&mut opt, &mut history, &eval, f, limits, &mut [&mut bar], ck)?)
+        Ok(run(
+            &mut opt,
+            &mut history,
+            &eval,
+            f,
+            limits,
+            &mut [&mut bar],
+            ck,
+        )?)
     }
     let outcome = match (o.optimizer, o.resume) {
         ("cmaes", false) => {
-            let es = CmaEs::new(&vec![0.0; o.dim], 2.0, CmaOptions { seed: o.seed, ..Default::default() })?;
-            go(es, Vec::new(), o.seed, o.threads, &objective, limits, o.checkpoint)?
+            let es = CmaEs::new(
+                &vec![0.0; o.dim],
+                2.0,
+                CmaOptions {
+                    seed: o.seed,
+                    ..Default::default()
+                },
+            )?;
+            go(
+                es,
+                Vec::new(),
+                o.seed,
+                o.threads,
+                &objective,
+                limits,
+                o.checkpoint,
+            )?
         }
         ("pibb", false) => {
-            let p = Pibb::new(&vec![0.0; o.dim], 2.0, PibbOptions { seed: o.seed, population: 40, covariance: nao_kick_optim::pibb::CovarianceUpdate::Adapt { learning_rate: 0.2 }, ..Default::default() })?;
-            go(p, Vec::new(), o.seed, o.threads, &objective, limits, o.checkpoint)?
+            let p = Pibb::new(
+                &vec![0.0; o.dim],
+                2.0,
+                PibbOptions {
+                    seed: o.seed,
+                    population: 40,
+                    covariance: nao_kick_optim::pibb::CovarianceUpdate::Adapt {
+                        learning_rate: 0.2,
+                    },
+                    ..Default::default()
+                },
+            )?;
+            go(
+                p,
+                Vec::new(),
+                o.seed,
+                o.threads,
+                &objective,
+                limits,
+                o.checkpoint,
+            )?
         }
         (name, true) => {
-            let path = o.checkpoint.ok_or_else(|| anyhow::anyhow!("--resume needs --checkpoint FILE"))?;
+            let path = o
+                .checkpoint
+                .ok_or_else(|| anyhow::anyhow!("--resume needs --checkpoint FILE"))?;
             match name {
                 "cmaes" => {
                     let c: Checkpoint<CmaEs> = Checkpoint::load(path)?;
-                    go(c.optimizer, c.history, c.run_seed, o.threads, &objective, limits, Some(path))?
+                    go(
+                        c.optimizer,
+                        c.history,
+                        c.run_seed,
+                        o.threads,
+                        &objective,
+                        limits,
+                        Some(path),
+                    )?
                 }
                 "pibb" => {
                     let c: Checkpoint<Pibb> = Checkpoint::load(path)?;
-                    go(c.optimizer, c.history, c.run_seed, o.threads, &objective, limits, Some(path))?
+                    go(
+                        c.optimizer,
+                        c.history,
+                        c.run_seed,
+                        o.threads,
+                        &objective,
+                        limits,
+                        Some(path),
+                    )?
                 }
                 other => bail!("--optimizer must be cmaes or pibb, got `{other}`"),
             }

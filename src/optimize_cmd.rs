@@ -44,7 +44,8 @@ pub const DEFAULT_JOB: &str = include_str!("../configs/jobs/cmaes_kick.toml");
 
 impl Job {
     fn load(path: &Path) -> Result<Job> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         Self::parse(&text, &path.display().to_string())
     }
 
@@ -52,7 +53,10 @@ impl Job {
         let job: Job = toml::from_str(text).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
         let bad = |field: &str, why: String| anyhow::anyhow!("{name}: field `{field}`: {why}");
         if job.optimizer != "cmaes" && job.optimizer != "pibb" {
-            return Err(bad("optimizer", format!("must be cmaes or pibb, got `{}`", job.optimizer)));
+            return Err(bad(
+                "optimizer",
+                format!("must be cmaes or pibb, got `{}`", job.optimizer),
+            ));
         }
         if job.threads == 0 {
             return Err(bad("threads", "must be ≥ 1".into()));
@@ -61,7 +65,10 @@ impl Job {
             return Err(bad("generations", "must be ≥ 1".into()));
         }
         if !(job.sigma0.is_finite() && job.sigma0 > 0.0) {
-            return Err(bad("sigma0", format!("must be positive, got {}", job.sigma0)));
+            return Err(bad(
+                "sigma0",
+                format!("must be positive, got {}", job.sigma0),
+            ));
         }
         if !(job.ball_noise_m >= 0.0 && job.check_ball_noise_m >= 0.0) {
             return Err(bad("ball_noise_m", "must be ≥ 0".into()));
@@ -74,7 +81,10 @@ impl Job {
 }
 
 fn env_config(noise: f64) -> KickEnvConfig {
-    KickEnvConfig { ball_noise_m: noise, ..Default::default() }
+    KickEnvConfig {
+        ball_noise_m: noise,
+        ..Default::default()
+    }
 }
 
 thread_local! {
@@ -88,34 +98,51 @@ pub fn episode(x: &[f64], seed: u64, noise: f64) -> nao_kick_env::StepResult {
     ENV.with(|cell| {
         let mut slot = cell.borrow_mut();
         if slot.as_ref().is_none_or(|(n, _)| *n != noise.to_bits()) {
-            let env = KickEnv::new(env_config(noise)).expect("the default env builds (checked before the run)");
+            let env = KickEnv::new(env_config(noise))
+                .expect("the default env builds (checked before the run)");
             *slot = Some((noise.to_bits(), env));
         }
         let env = &mut slot.as_mut().expect("set above").1;
         env.reset(seed);
-        env.step(x).expect("actions from the optimiser have the right length and are finite")
+        env.step(x)
+            .expect("actions from the optimiser have the right length and are finite")
     })
 }
 
 /// Runs (or resumes) a job.
 pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
-    let job_path = if resume { Some(out.join("job.toml")) } else { config.map(Path::to_path_buf) };
+    let job_path = if resume {
+        Some(out.join("job.toml"))
+    } else {
+        config.map(Path::to_path_buf)
+    };
     let job = match &job_path {
         Some(p) => Job::load(p)?,
         None => Job::parse(DEFAULT_JOB, "<embedded configs/jobs/cmaes_kick.toml>")?,
     };
-    let job_name = job_path.as_ref().map_or("<embedded configs/jobs/cmaes_kick.toml>".to_string(), |p| p.display().to_string());
+    let job_name = job_path
+        .as_ref()
+        .map_or("<embedded configs/jobs/cmaes_kick.toml>".to_string(), |p| {
+            p.display().to_string()
+        });
     let env0 = KickEnv::new(env_config(job.ball_noise_m))?;
     let d = env0.action_dim();
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     if !resume {
-        write_atomic(&out.join("job.toml"), toml::to_string_pretty(&job)?.as_bytes())?;
+        write_atomic(
+            &out.join("job.toml"),
+            toml::to_string_pretty(&job)?.as_bytes(),
+        )?;
     }
     let t0 = Instant::now();
     let eval = Evaluator::new(job.threads, job.seed)?;
     let noise = job.ball_noise_m;
     let objective = move |x: &[f64], seed: u64| -episode(x, seed, noise).reward;
-    let limits = RunLimits { max_generations: job.generations, max_evaluations: usize::MAX, target: None };
+    let limits = RunLimits {
+        max_generations: job.generations,
+        max_evaluations: usize::MAX,
+        target: None,
+    };
     let ck = out.join("checkpoint.json");
     fn go<O: AskTell>(
         opt: &mut O,
@@ -130,19 +157,38 @@ pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
         let mut log = CsvLog::new(&out.join("generations.csv"), history);
         let mut bar = ProgressObserver::new(budget);
         let observers: &mut [&mut dyn nao_kick_optim::runner::Observer] = &mut [&mut log, &mut bar];
-        Ok(runner::run(opt, history, eval, f, limits, observers, Some(ck))?)
+        Ok(runner::run(
+            opt,
+            history,
+            eval,
+            f,
+            limits,
+            observers,
+            Some(ck),
+        )?)
     }
-    let budget = (job.generations * job.population.unwrap_or(4 + (3.0 * (d as f64).ln()) as usize)) as u64;
+    let budget = (job.generations
+        * job
+            .population
+            .unwrap_or(4 + (3.0 * (d as f64).ln()) as usize)) as u64;
     let (outcome, history) = match job.optimizer.as_str() {
         "cmaes" => {
             let (mut o, mut h) = if resume {
                 let c: Checkpoint<CmaEs> = Checkpoint::load(&ck)?;
                 (c.optimizer, c.history)
             } else {
-                let opts = CmaOptions { seed: job.seed, lambda: job.population, nan_policy: nao_kick_optim::NanPolicy::Error, ..Default::default() };
+                let opts = CmaOptions {
+                    seed: job.seed,
+                    lambda: job.population,
+                    nan_policy: nao_kick_optim::NanPolicy::Error,
+                    ..Default::default()
+                };
                 (CmaEs::new(&vec![0.0; d], job.sigma0, opts)?, Vec::new())
             };
-            (go(&mut o, &mut h, &eval, &objective, limits, out, &ck, budget)?, h)
+            (
+                go(&mut o, &mut h, &eval, &objective, limits, out, &ck, budget)?,
+                h,
+            )
         }
         _ => {
             let (mut o, mut h) = if resume {
@@ -157,27 +203,62 @@ pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
                 };
                 (Pibb::new(&vec![0.0; d], job.sigma0, opts)?, Vec::new())
             };
-            (go(&mut o, &mut h, &eval, &objective, limits, out, &ck, budget)?, h)
+            (
+                go(&mut o, &mut h, &eval, &objective, limits, out, &ck, budget)?,
+                h,
+            )
         }
     };
     let search_s = t0.elapsed().as_secs_f64();
     // the best kick and the imitated one, checked on noisy trials
     let best = outcome.best_x.clone();
-    let kick_file = env0.kick_file_for(&best, &format!("{}_learned", job.optimizer), &format!("nao-kick optimize, job {job_name}"))?;
+    let kick_file = env0.kick_file_for(
+        &best,
+        &format!("{}_learned", job.optimizer),
+        &format!("nao-kick optimize, job {job_name}"),
+    )?;
     let kick_path = out.join("best_kick.toml");
     write_atomic(&kick_path, toml::to_string(&kick_file)?.as_bytes())?;
-    write_atomic(&out.join("best_weights.json"), serde_json::to_string_pretty(&json!({"action": best, "weights": env0.weights_for(&best)?}))?.as_bytes())?;
+    write_atomic(
+        &out.join("best_weights.json"),
+        serde_json::to_string_pretty(
+            &json!({"action": best, "weights": env0.weights_for(&best)?}),
+        )?
+        .as_bytes(),
+    )?;
     let check = |x: &[f64]| -> Vec<nao_kick_env::StepResult> {
         let n = job.check_ball_noise_m;
         let xs = vec![x.to_vec(); job.check_trials];
-        Evaluator::new(job.threads, job.seed ^ 0xC4EC).expect("threads checked").evaluate(0, &xs, move |x, s| episode(x, s, n))
+        Evaluator::new(job.threads, job.seed ^ 0xC4EC)
+            .expect("threads checked")
+            .evaluate(0, &xs, move |x, s| episode(x, s, n))
     };
     let learned = check(&best);
     let imitated = check(&vec![0.0; d]);
     let stats = |r: &[nao_kick_env::StepResult]| {
-        let falls = r.iter().filter(|s| s.info.outcome.as_ref().is_none_or(|o| o.fell.is_some())).count();
-        let dist = r.iter().map(|s| s.info.outcome.as_ref().map_or(0.0, |o| o.ball_rest[0] - o.ball_start[0])).sum::<f64>() / r.len() as f64;
-        let zmp = r.iter().map(|s| s.info.outcome.as_ref().map_or(f64::INFINITY, |o| o.max_zmp_outside_m)).fold(0.0, f64::max);
+        let falls = r
+            .iter()
+            .filter(|s| s.info.outcome.as_ref().is_none_or(|o| o.fell.is_some()))
+            .count();
+        let dist = r
+            .iter()
+            .map(|s| {
+                s.info
+                    .outcome
+                    .as_ref()
+                    .map_or(0.0, |o| o.ball_rest[0] - o.ball_start[0])
+            })
+            .sum::<f64>()
+            / r.len() as f64;
+        let zmp = r
+            .iter()
+            .map(|s| {
+                s.info
+                    .outcome
+                    .as_ref()
+                    .map_or(f64::INFINITY, |o| o.max_zmp_outside_m)
+            })
+            .fold(0.0, f64::max);
         (falls, dist, zmp)
     };
     let (lf, ld, lz) = stats(&learned);
@@ -201,7 +282,10 @@ pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
         "threads": job.threads,
         "seed": job.seed,
     });
-    write_atomic(&out.join("summary.json"), (serde_json::to_string_pretty(&summary)? + "\n").as_bytes())?;
+    write_atomic(
+        &out.join("summary.json"),
+        (serde_json::to_string_pretty(&summary)? + "\n").as_bytes(),
+    )?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())
 }
@@ -211,9 +295,20 @@ fn convergence_plot(history: &[GenerationRecord], path: &Path) -> Result<()> {
     if history.is_empty() {
         return Ok(());
     }
-    let best: Vec<(f64, f64)> = history.iter().map(|r| (r.evaluations as f64, -r.best_so_far)).collect();
-    let gen: Vec<(f64, f64)> = history.iter().map(|r| (r.evaluations as f64, -r.best)).collect();
-    let ymax = best.iter().chain(gen.iter()).map(|p| p.1).fold(0.1, f64::max) * 1.1;
+    let best: Vec<(f64, f64)> = history
+        .iter()
+        .map(|r| (r.evaluations as f64, -r.best_so_far))
+        .collect();
+    let gen: Vec<(f64, f64)> = history
+        .iter()
+        .map(|r| (r.evaluations as f64, -r.best))
+        .collect();
+    let ymax = best
+        .iter()
+        .chain(gen.iter())
+        .map(|p| p.1)
+        .fold(0.1, f64::max)
+        * 1.1;
     let ymin = gen.iter().map(|p| p.1).fold(0.0, f64::min);
     let xmax = best.last().map_or(1.0, |p| p.0);
     let mut svg = String::new();
@@ -221,15 +316,29 @@ fn convergence_plot(history: &[GenerationRecord], path: &Path) -> Result<()> {
         let root = SVGBackend::with_string(&mut svg, (720, 440)).into_drawing_area();
         root.fill(&WHITE)?;
         let mut c = ChartBuilder::on(&root)
-            .caption("kick optimisation: reward (≈ distance along the kick, m)", ("sans-serif", 18))
+            .caption(
+                "kick optimisation: reward (≈ distance along the kick, m)",
+                ("sans-serif", 18),
+            )
             .margin(10)
             .x_label_area_size(35)
             .y_label_area_size(50)
             .build_cartesian_2d(0.0..xmax, ymin..ymax)?;
-        c.configure_mesh().x_desc("evaluations").y_desc("reward").draw()?;
-        c.draw_series(LineSeries::new(best, BLUE.stroke_width(2)))?.label("best so far").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE.stroke_width(2)));
-        c.draw_series(LineSeries::new(gen, RED.mix(0.6)))?.label("best of the generation").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED));
-        c.configure_series_labels().position(SeriesLabelPosition::LowerRight).background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
+        c.configure_mesh()
+            .x_desc("evaluations")
+            .y_desc("reward")
+            .draw()?;
+        c.draw_series(LineSeries::new(best, BLUE.stroke_width(2)))?
+            .label("best so far")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE.stroke_width(2)));
+        c.draw_series(LineSeries::new(gen, RED.mix(0.6)))?
+            .label("best of the generation")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED));
+        c.configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
         root.present()?;
     }
     write_atomic(path, svg.as_bytes())?;
@@ -239,8 +348,14 @@ fn convergence_plot(history: &[GenerationRecord], path: &Path) -> Result<()> {
 /// Resolves `--config` / `--resume`.
 pub fn run(config: Option<PathBuf>, out: Option<PathBuf>, resume: Option<PathBuf>) -> Result<()> {
     match (config, out, resume) {
-        (Some(_), _, Some(_)) => bail!("--resume DIR takes the job from DIR/job.toml; drop --config"),
+        (Some(_), _, Some(_)) => {
+            bail!("--resume DIR takes the job from DIR/job.toml; drop --config")
+        }
         (None, _, Some(dir)) => run_job(None, &dir, true),
-        (c, o, None) => run_job(c.as_deref(), o.as_deref().unwrap_or(Path::new("runs/optimize")), false),
+        (c, o, None) => run_job(
+            c.as_deref(),
+            o.as_deref().unwrap_or(Path::new("runs/optimize")),
+            false,
+        ),
     }
 }

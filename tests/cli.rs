@@ -15,7 +15,11 @@ fn read_json(p: &Path) -> serde_json::Value {
 fn stand_writes_trace_and_summary_with_the_documented_fields() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let st = nao_kick().args(["stand", "--seconds", "1", "--out"]).arg(&out).status().unwrap();
+    let st = nao_kick()
+        .args(["stand", "--seconds", "1", "--out"])
+        .arg(&out)
+        .status()
+        .unwrap();
     assert!(st.success());
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["fell"], false);
@@ -24,7 +28,15 @@ fn stand_writes_trace_and_summary_with_the_documented_fields() {
     }
     let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap();
     let header = trace.lines().next().unwrap();
-    for col in ["time_s", "LKneePitch_cmd", "LKneePitch_meas", "LKneePitch_true", "com_z", "torso_pitch", "ball_x"] {
+    for col in [
+        "time_s",
+        "LKneePitch_cmd",
+        "LKneePitch_meas",
+        "LKneePitch_true",
+        "com_z",
+        "torso_pitch",
+        "ball_x",
+    ] {
         assert!(header.split(',').any(|c| c == col), "{col} not in header");
     }
     assert_eq!(trace.lines().count(), 102); // header + t = 0 + 100 cycles
@@ -33,7 +45,11 @@ fn stand_writes_trace_and_summary_with_the_documented_fields() {
 #[test]
 fn stand_without_servos_reports_the_fall() {
     let dir = tempfile::tempdir().unwrap();
-    let st = nao_kick().args(["stand", "--seconds", "2", "--no-servos", "--out"]).arg(dir.path()).status().unwrap();
+    let st = nao_kick()
+        .args(["stand", "--seconds", "2", "--no-servos", "--out"])
+        .arg(dir.path())
+        .status()
+        .unwrap();
     assert!(st.success());
     assert_eq!(read_json(&dir.path().join("summary.json"))["fell"], true);
 }
@@ -41,7 +57,11 @@ fn stand_without_servos_reports_the_fall() {
 #[test]
 fn ball_reports_rest_distance_and_time() {
     let dir = tempfile::tempdir().unwrap();
-    let st = nao_kick().args(["ball", "--speed", "3", "--out"]).arg(dir.path()).status().unwrap();
+    let st = nao_kick()
+        .args(["ball", "--speed", "3", "--out"])
+        .arg(dir.path())
+        .status()
+        .unwrap();
     assert!(st.success());
     let s = read_json(&dir.path().join("summary.json"));
     assert!(s["rest_distance_m"].as_f64().unwrap() > 4.0);
@@ -52,18 +72,34 @@ fn ball_reports_rest_distance_and_time() {
 fn a_bad_world_config_fails_clearly_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = dir.path().join("bad.toml");
-    std::fs::write(&cfg, nao_kick_sim::config::DEFAULT_WORLD_TOML.replace("[turf]", "[turf]\ngrass_height = 3")).unwrap();
+    std::fs::write(
+        &cfg,
+        nao_kick_sim::config::DEFAULT_WORLD_TOML.replace("[turf]", "[turf]\ngrass_height = 3"),
+    )
+    .unwrap();
     let out = dir.path().join("run");
-    let o = nao_kick().arg("--world").arg(&cfg).args(["stand", "--out"]).arg(&out).output().unwrap();
+    let o = nao_kick()
+        .arg("--world")
+        .arg(&cfg)
+        .args(["stand", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("bad.toml") && err.contains("grass_height"), "{err}");
+    assert!(
+        err.contains("bad.toml") && err.contains("grass_height"),
+        "{err}"
+    );
     assert!(!out.exists(), "nothing may be written on a config error");
 }
 
 #[test]
 fn bench_json_reports_the_stand_real_time_factor() {
-    let o = nao_kick().args(["bench", "--json", "--repeats", "1"]).output().unwrap();
+    let o = nao_kick()
+        .args(["bench", "--json", "--repeats", "1"])
+        .output()
+        .unwrap();
     assert!(o.status.success());
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["stand_rtf"].as_f64().unwrap() > 1.0, "{v}");
@@ -72,7 +108,8 @@ fn bench_json_reports_the_stand_real_time_factor() {
 #[test]
 fn dmp_imitate_writes_the_rollout_at_the_demo_times_and_the_weights() {
     let dir = tempfile::tempdir().unwrap();
-    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/kicks/judy_kick_demo_2015.csv");
+    let demo = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/reference/kicks/judy_kick_demo_2015.csv");
     let st = nao_kick()
         .args(["dmp", "imitate", "--demo"])
         .arg(&demo)
@@ -84,10 +121,16 @@ fn dmp_imitate_writes_the_rollout_at_the_demo_times_and_the_weights() {
     let rollout = std::fs::read_to_string(dir.path().join("rollout.csv")).unwrap();
     let mut lines = rollout.lines();
     assert_eq!(lines.next().unwrap(), "t,x,y,z,vx,vy,vz");
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
     assert_eq!(rows.len(), 97);
     // the generalised rollout ends near the requested goal velocity (data in mm/s)
-    assert!((rows[96][4] - 1500.0).abs() < 0.05 * 1500.0, "{:?}", rows[96]);
+    assert!(
+        (rows[96][4] - 1500.0).abs() < 0.05 * 1500.0,
+        "{:?}",
+        rows[96]
+    );
     let w = read_json(&dir.path().join("weights.json"));
     assert_eq!(w["weights"].as_array().unwrap().len(), 3);
     assert_eq!(w["weights"][0].as_array().unwrap().len(), 35);
@@ -97,8 +140,18 @@ fn dmp_imitate_writes_the_rollout_at_the_demo_times_and_the_weights() {
 fn dmp_imitate_rejects_a_broken_demo_with_its_line() {
     let dir = tempfile::tempdir().unwrap();
     let demo = dir.path().join("d.csv");
-    std::fs::write(&demo, "t,x,y,z\n0,0,0,0\n0.01,1,0,0\n0.02,nan,0,0\n0.03,1,0,0\n0.04,1,0,0\n").unwrap();
-    let o = nao_kick().args(["dmp", "imitate", "--demo"]).arg(&demo).arg("--out").arg(dir.path().join("o")).output().unwrap();
+    std::fs::write(
+        &demo,
+        "t,x,y,z\n0,0,0,0\n0.01,1,0,0\n0.02,nan,0,0\n0.03,1,0,0\n0.04,1,0,0\n",
+    )
+    .unwrap();
+    let o = nao_kick()
+        .args(["dmp", "imitate", "--demo"])
+        .arg(&demo)
+        .arg("--out")
+        .arg(dir.path().join("o"))
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("d.csv") && err.contains("line 4"), "{err}");
@@ -108,10 +161,23 @@ fn dmp_imitate_rejects_a_broken_demo_with_its_line() {
 #[test]
 fn plot_dmp_writes_the_four_figures() {
     let dir = tempfile::tempdir().unwrap();
-    let demo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/kicks/judy_kick_demo_2015.csv");
-    let st = nao_kick().arg("plot-dmp").arg("--demo").arg(&demo).arg("--out").arg(dir.path()).status().unwrap();
+    let demo = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/reference/kicks/judy_kick_demo_2015.csv");
+    let st = nao_kick()
+        .arg("plot-dmp")
+        .arg("--demo")
+        .arg(&demo)
+        .arg("--out")
+        .arg(dir.path())
+        .status()
+        .unwrap();
     assert!(st.success());
-    for f in ["fig4a_goal_change.svg", "fig4b_temporal_scaling.svg", "fig5a_goal_velocity_without_A.svg", "fig5b_goal_velocity_with_A.svg"] {
+    for f in [
+        "fig4a_goal_change.svg",
+        "fig4b_temporal_scaling.svg",
+        "fig5a_goal_velocity_without_A.svg",
+        "fig5b_goal_velocity_with_A.svg",
+    ] {
         let svg = std::fs::read_to_string(dir.path().join(f)).unwrap();
         assert!(svg.contains("<svg") && svg.contains("polyline"), "{f}");
     }
@@ -121,14 +187,24 @@ fn plot_dmp_writes_the_four_figures() {
 fn motor_delay_and_fit_write_the_documented_json() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path().join("delay");
-    let st = nao_kick().args(["motor", "delay", "--simulate", "--trials", "5", "--out"]).arg(&d).status().unwrap();
+    let st = nao_kick()
+        .args(["motor", "delay", "--simulate", "--trials", "5", "--out"])
+        .arg(&d)
+        .status()
+        .unwrap();
     assert!(st.success());
     let delays = read_json(&d.join("delays.json"));
     assert_eq!(delays["LKneePitch"]["mode_s"].as_f64().unwrap(), 0.03);
     assert!(d.join("delay_histograms.svg").exists());
     // the simulated recording feeds the fit, through the recorded-data format
     let f = dir.path().join("fit");
-    let st = nao_kick().args(["motor", "fit", "--data"]).arg(d.join("data.csv")).arg("--out").arg(&f).status().unwrap();
+    let st = nao_kick()
+        .args(["motor", "fit", "--data"])
+        .arg(d.join("data.csv"))
+        .arg("--out")
+        .arg(&f)
+        .status()
+        .unwrap();
     assert!(st.success());
     let p = read_json(&f.join("params.json"));
     for k in ["T_s", "D", "v_max_rad_s", "delay_s"] {
@@ -136,7 +212,12 @@ fn motor_delay_and_fit_write_the_documented_json() {
     }
     // the written motors.toml loads back
     let text = std::fs::read_to_string(f.join("motors.toml")).unwrap();
-    assert_eq!(nao_kick_sim::motor::model::MotorFile::parse(&text, "m").unwrap().len(), 11);
+    assert_eq!(
+        nao_kick_sim::motor::model::MotorFile::parse(&text, "m")
+            .unwrap()
+            .len(),
+        11
+    );
 }
 
 #[test]
@@ -144,8 +225,17 @@ fn motor_tools_reject_a_bad_recording_with_line_and_column() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("bad.csv");
     std::fs::write(&data, "trial,time_s,joint,command_rad,measured_rad\n0,0.00,LKneePitch,0.1,0.1\n0,0.01,LElbow,0.1,0.1\n").unwrap();
-    let o = nao_kick().args(["motor", "fit", "--data"]).arg(&data).arg("--out").arg(dir.path().join("o")).output().unwrap();
+    let o = nao_kick()
+        .args(["motor", "fit", "--data"])
+        .arg(&data)
+        .arg("--out")
+        .arg(dir.path().join("o"))
+        .output()
+        .unwrap();
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("bad.csv") && err.contains("line 3") && err.contains("joint"), "{err}");
+    assert!(
+        err.contains("bad.csv") && err.contains("line 3") && err.contains("joint"),
+        "{err}"
+    );
 }

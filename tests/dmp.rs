@@ -50,7 +50,12 @@ fn imitating_the_2015_demo_with_bhuman_settings_reproduces_it() {
 #[test]
 fn with_a_refined_integrator_the_final_velocity_is_the_demonstrated_one() {
     let demo = judy();
-    let settings = DmpSettings { integrator: Integrator::Rk4, substeps: 20, ridge: Some(1e-6), ..DmpSettings::bhuman_2015() };
+    let settings = DmpSettings {
+        integrator: Integrator::Rk4,
+        substeps: 20,
+        ridge: Some(1e-6),
+        ..DmpSettings::bhuman_2015()
+    };
     let dmp = Dmp::imitate(&demo, &settings).unwrap();
     let (_, _, v) = rollout(&dmp);
     // issue bound: 3 % of 1993 mm/s
@@ -58,11 +63,20 @@ fn with_a_refined_integrator_the_final_velocity_is_the_demonstrated_one() {
     let n = demo.t.len();
     let implied = (demo.y[n - 1][2] - demo.y[n - 2][2]) / (demo.t[n - 1] - demo.t[n - 2]);
     // within 5 % of what the positions imply (−409 mm/s)
-    assert!((v[2] - implied).abs() <= 0.05 * implied.abs(), "vz {} vs {implied}", v[2]);
+    assert!(
+        (v[2] - implied).abs() <= 0.05 * implied.abs(),
+        "vz {} vs {implied}",
+        v[2]
+    );
 }
 
 fn paper_dmp() -> Dmp {
-    let settings = DmpSettings { integrator: Integrator::Rk4, substeps: 10, ridge: Some(1e-6), ..DmpSettings::bhuman_2015() };
+    let settings = DmpSettings {
+        integrator: Integrator::Rk4,
+        substeps: 10,
+        ridge: Some(1e-6),
+        ..DmpSettings::bhuman_2015()
+    };
     Dmp::imitate(&judy(), &settings).unwrap()
 }
 
@@ -146,7 +160,8 @@ fn moving_the_goal_mid_execution_gives_no_jump() {
 
 fn wind_up(dmp: &Dmp, gx: f64, use_a: bool) -> f64 {
     let mut e = dmp.start();
-    e.set_goal_velocity(&[gx, 0.0, dmp.goal_velocity[2]]).unwrap();
+    e.set_goal_velocity(&[gx, 0.0, dmp.goal_velocity[2]])
+        .unwrap();
     if !use_a {
         e.set_a_scale(&[1.0, 1.0, 1.0]).unwrap();
     }
@@ -169,7 +184,11 @@ fn with_a_a_faster_goal_velocity_winds_up_longer_and_zero_removes_the_wind_up() 
 #[test]
 fn ridge_regression_also_reproduces_the_demo() {
     let demo = judy();
-    let settings = DmpSettings { ridge: Some(1e-6), integrator: Integrator::Rk4, ..DmpSettings::bhuman_2015() };
+    let settings = DmpSettings {
+        ridge: Some(1e-6),
+        integrator: Integrator::Rk4,
+        ..DmpSettings::bhuman_2015()
+    };
     let dmp = Dmp::imitate(&demo, &settings).unwrap();
     let (cols, _, _) = rollout(&dmp);
     let x: Vec<f64> = demo.y.iter().map(|r| r[0]).collect();
@@ -181,7 +200,14 @@ fn imitation_without_derivatives_uses_differences_and_still_fits() {
     let mut demo = judy();
     demo.yd = None;
     demo.ydd = None;
-    let dmp = Dmp::imitate(&demo, &DmpSettings { integrator: Integrator::Rk4, ..DmpSettings::bhuman_2015() }).unwrap();
+    let dmp = Dmp::imitate(
+        &demo,
+        &DmpSettings {
+            integrator: Integrator::Rk4,
+            ..DmpSettings::bhuman_2015()
+        },
+    )
+    .unwrap();
     let (cols, _, _) = rollout(&dmp);
     let x: Vec<f64> = demo.y.iter().map(|r| r[0]).collect();
     // finite differences of a 10 ms sampled demo smooth the ends; 4 mm
@@ -199,7 +225,10 @@ fn bad_dmp_input_is_an_error() {
     assert!(Dmp::imitate(&short, &DmpSettings::default()).is_err());
     let mut nan = demo.clone();
     nan.y[5][0] = f64::NAN;
-    assert!(Dmp::imitate(&nan, &DmpSettings::default()).unwrap_err().to_string().contains("not finite"));
+    assert!(Dmp::imitate(&nan, &DmpSettings::default())
+        .unwrap_err()
+        .to_string()
+        .contains("not finite"));
     let mut mismatched = demo.clone();
     mismatched.y.pop();
     assert!(Dmp::imitate(&mismatched, &DmpSettings::default()).is_err());
@@ -209,7 +238,14 @@ fn bad_dmp_input_is_an_error() {
     assert!(e.set_duration(-1.0).is_err());
     assert!(e.set_goal(&[1.0, f64::NAN, 0.0]).is_err());
     assert!(e.set_goal(&[1.0, 0.0]).is_err());
-    assert!(Dmp::imitate(&demo, &DmpSettings { n_weights: 1, ..Default::default() }).is_err());
+    assert!(Dmp::imitate(
+        &demo,
+        &DmpSettings {
+            n_weights: 1,
+            ..Default::default()
+        }
+    )
+    .is_err());
     assert!(parse_demo_csv("t,x,y,z\n0,0,0,0\n", "x.csv").is_err());
 }
 
@@ -218,15 +254,28 @@ fn the_bezier_kick_in_bhuman_mode_matches_the_sampled_reference_and_hits_every_v
     let mut spec = BezierKick::default_forward().spec;
     spec.continuity = Continuity::Bhuman;
     let k = BezierKick::from_spec(spec, "test").unwrap();
-    let text = std::fs::read_to_string(kicks().join("kickForwardFast_rightfoot_100Hz.csv")).unwrap();
+    let text =
+        std::fs::read_to_string(kicks().join("kickForwardFast_rightfoot_100Hz.csv")).unwrap();
     let mut n = 0;
     for line in text.lines().skip(1) {
         let v: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
         let (p, vel) = k.sample(v[0]);
         for d in 0..3 {
             // the reference is printed with 6 significant digits: 1e-3 mm, 1e-2 mm/s
-            assert!((p[d] * 1e3 - v[1 + d]).abs() < 2e-3, "t {} dim {d}: {} vs {}", v[0], p[d] * 1e3, v[1 + d]);
-            assert!((vel[d] * 1e3 - v[4 + d]).abs() < 2e-2, "t {} dim {d}: v {} vs {}", v[0], vel[d] * 1e3, v[4 + d]);
+            assert!(
+                (p[d] * 1e3 - v[1 + d]).abs() < 2e-3,
+                "t {} dim {d}: {} vs {}",
+                v[0],
+                p[d] * 1e3,
+                v[1 + d]
+            );
+            assert!(
+                (vel[d] * 1e3 - v[4 + d]).abs() < 2e-2,
+                "t {} dim {d}: v {} vs {}",
+                v[0],
+                vel[d] * 1e3,
+                v[4 + d]
+            );
         }
         n += 1;
     }
@@ -260,6 +309,9 @@ fn assert_c1(k: &BezierKick) {
         let (p0, v0) = k.sample(start - 1e-9);
         let (p1, v1) = k.sample(start + 1e-9);
         assert!((p1 - p0).norm() < 1e-7);
-        assert!((v1 - v0).norm() < 1e-5, "velocity jumps at {start}: {v0:?} vs {v1:?}");
+        assert!(
+            (v1 - v0).norm() < 1e-5,
+            "velocity jumps at {start}: {v0:?} vs {v1:?}"
+        );
     }
 }

@@ -15,7 +15,11 @@ fn the_zero_offset_action_is_the_imitated_kick_and_episodes_are_deterministic() 
     assert!(a.terminated && !a.truncated);
     assert!(a.reward.is_finite());
     assert_eq!(a.reward.to_bits(), b.reward.to_bits());
-    assert!(a.info.outcome.as_ref().unwrap().fell.is_none(), "{:?}", a.info);
+    assert!(
+        a.info.outcome.as_ref().unwrap().fell.is_none(),
+        "{:?}",
+        a.info
+    );
 }
 
 #[test]
@@ -23,7 +27,10 @@ fn bad_actions_are_errors_and_leave_the_env_usable() {
     let mut env = KickEnv::new(KickEnvConfig::default()).unwrap();
     let d = env.action_dim();
     env.reset(1);
-    assert!(matches!(env.step(&vec![0.0; d - 1]), Err(EnvError::BadAction(_))));
+    assert!(matches!(
+        env.step(&vec![0.0; d - 1]),
+        Err(EnvError::BadAction(_))
+    ));
     let mut nan = vec![0.0; d];
     nan[7] = f64::NAN;
     let e = env.step(&nan).unwrap_err().to_string();
@@ -36,7 +43,10 @@ fn bad_actions_are_errors_and_leave_the_env_usable() {
 
 #[test]
 fn absurd_finite_weights_end_in_a_finite_penalised_reward() {
-    let cfg = KickEnvConfig { action: ActionMode::Raw, ..Default::default() };
+    let cfg = KickEnvConfig {
+        action: ActionMode::Raw,
+        ..Default::default()
+    };
     let mut env = KickEnv::new(cfg).unwrap();
     let d = env.action_dim();
     env.reset(2);

@@ -27,12 +27,29 @@ fn the_engine_shifts_onto_one_leg_and_stands_on_it_for_two_seconds() {
     let kin = Kinematics::new(w.description()).unwrap();
     for side in [Side::Right, Side::Left] {
         w.reset(0);
-        let o = run_kick(&mut w, &kin, &Lift, side, KickSettings::default(), 0.5, None).unwrap();
+        let o = run_kick(
+            &mut w,
+            &kin,
+            &Lift,
+            side,
+            KickSettings::default(),
+            0.5,
+            None,
+        )
+        .unwrap();
         assert!(o.fell.is_none(), "{side:?}: {:?}", o.fell);
         // 10° bounds the sway of the compliant (kp = 80 N·m/rad) support leg; measured ≈ 5°
-        assert!(o.max_torso_tilt_deg < 10.0, "{side:?}: tilt {}", o.max_torso_tilt_deg);
+        assert!(
+            o.max_torso_tilt_deg < 10.0,
+            "{side:?}: tilt {}",
+            o.max_torso_tilt_deg
+        );
         // the contact-force ZMP stays within 5 mm of the support polygon (measured < 1 mm)
-        assert!(o.max_zmp_outside_m < 0.005, "{side:?}: ZMP outside by {}", o.max_zmp_outside_m);
+        assert!(
+            o.max_zmp_outside_m < 0.005,
+            "{side:?}: ZMP outside by {}",
+            o.max_zmp_outside_m
+        );
     }
 }
 
@@ -41,59 +58,151 @@ fn a_bad_kick_request_is_an_error_before_anything_moves() {
     let cfg = WorldConfig::embedded();
     let mut w = World::new(&cfg).unwrap();
     let kin = Kinematics::new(w.description()).unwrap();
-    let bad = KickSettings { shift_s: -1.0, ..Default::default() };
+    let bad = KickSettings {
+        shift_s: -1.0,
+        ..Default::default()
+    };
     let t0 = w.time();
     assert!(run_kick(&mut w, &kin, &Lift, Side::Right, bad, 0.5, None).is_err());
     assert_eq!(w.time(), t0);
 }
 
+/// Tolerance of 5 mm on the ZMP: at the 5 ms physics step the contact centre of pressure comes
+/// from a handful of manifold points and wanders by about a millimetre at the strike; at 1 ms the
+/// same kicks stay inside to 0.04 mm.
+const ZMP_TOLERANCE_M: f64 = 0.005;
+
+fn forward_kick() -> nao_kick_sim::motion::bezier::BezierKick {
+    nao_kick_sim::motion::bezier::BezierKick::from_file(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/kicks/sim_forward.toml"
+    )))
+    .unwrap()
+}
+
 #[test]
-fn right_kicks_hit_the_ball_and_stay_up_with_the_balancer_and_fall_without_it() {
-    use nao_kick_sim::motion::bezier::BezierKick;
+fn kicks_on_either_leg_hit_the_ball_and_stay_up_with_the_balancer_and_fall_without_it() {
     let cfg = WorldConfig::embedded();
     let mut w = World::new(&cfg).unwrap();
     let kin = Kinematics::new(w.description()).unwrap();
-    let kick = BezierKick::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/kicks/sim_forward.toml"))).unwrap();
+    let kick = forward_kick();
+    // the open-loop failures are pooled over both legs, as the issue asks for "at least one of
+    // those kicks"; measured with 30 random offsets: left 13/30 fall, right 0/30 fall but leave
+    // the polygon by up to 2.4 mm (under this test's tolerance)
     let mut open_loop_failures = 0;
-    for (i, dx) in [-0.01, -0.005, 0.0, 0.005, 0.01].iter().enumerate() {
-        for balance in [true, false] {
-            w.reset(i as u64);
-            let p = w.ball_start() + Vector3::new(*dx, -dx, 0.0);
-            w.set_ball(p, Vector3::zeros(), false).unwrap();
-            let s = KickSettings { balance, ..Default::default() };
-            let o = run_kick(&mut w, &kin, &kick, Side::Right, s, 3.0, None).unwrap();
-            if balance {
-                assert!(o.fell.is_none() && o.hit, "ball offset {dx}: {o:?}");
-                assert!(o.max_zmp_outside_m < 0.005, "ball offset {dx}: ZMP outside by {}", o.max_zmp_outside_m);
-            } else if o.fell.is_some() || o.max_zmp_outside_m > 0.005 {
-                open_loop_failures += 1;
+    for side in [Side::Right, Side::Left] {
+        let sign = if side == Side::Right { -1.0 } else { 1.0 };
+        for (i, dx) in [-0.01, -0.005, 0.0, 0.005, 0.01].iter().enumerate() {
+            for balance in [true, false] {
+                w.reset(i as u64);
+                let p = w.ball_start_for(side) + Vector3::new(*dx, sign * dx, 0.0);
+                w.set_ball(p, Vector3::zeros(), false).unwrap();
+                let s = KickSettings {
+                    balance,
+                    ..Default::default()
+                };
+                let o = run_kick(&mut w, &kin, &kick, side, s, 3.0, None).unwrap();
+                if balance {
+                    assert!(
+                        o.fell.is_none() && o.hit,
+                        "{side:?}, ball offset {dx}: {o:?}"
+                    );
+                    assert!(
+                        o.max_zmp_outside_m < ZMP_TOLERANCE_M,
+                        "{side:?}, ball offset {dx}: ZMP outside by {}",
+                        o.max_zmp_outside_m
+                    );
+                    assert!(
+                        o.distance_m > 0.2,
+                        "{side:?}, ball offset {dx}: only {} m",
+                        o.distance_m
+                    );
+                } else if o.fell.is_some() || o.max_zmp_outside_m > ZMP_TOLERANCE_M {
+                    open_loop_failures += 1;
+                }
             }
         }
     }
-    assert!(open_loop_failures >= 1, "the open-loop kick never failed: the balancer shows nothing");
+    assert!(
+        open_loop_failures >= 1,
+        "the open-loop kick never failed: the balancer shows nothing"
+    );
 }
 
-/// The DMP imitation stays up for ball offsets of ±1 cm and hits the ball where it lies nominally;
-/// its smoothed strike reaches less far than the Bézier kick's and misses a ball 1 cm further away
-/// (an open shortfall of the kick engine, see the issue notes).
+/// The kick must not owe its success to one physics step size: at half the step (2.5 ms) the
+/// balanced kick still stands and hits on both legs.
 #[test]
-fn the_dmp_imitation_of_the_kick_stays_up_and_hits_the_nominal_ball() {
-    use nao_kick_sim::motion::bezier::BezierKick;
+fn the_balanced_kick_also_stands_at_half_the_physics_step() {
+    let mut cfg = WorldConfig::embedded();
+    cfg.physics.dt_s = 0.0025;
+    let mut w = World::new(&cfg).unwrap();
+    let kin = Kinematics::new(w.description()).unwrap();
+    let kick = forward_kick();
+    for side in [Side::Right, Side::Left] {
+        w.reset(0);
+        w.set_ball(w.ball_start_for(side), Vector3::zeros(), false)
+            .unwrap();
+        let o = run_kick(
+            &mut w,
+            &kin,
+            &kick,
+            side,
+            KickSettings::default(),
+            3.0,
+            None,
+        )
+        .unwrap();
+        assert!(o.fell.is_none() && o.hit, "{side:?}: {o:?}");
+        assert!(
+            o.max_zmp_outside_m < ZMP_TOLERANCE_M,
+            "{side:?}: ZMP outside by {}",
+            o.max_zmp_outside_m
+        );
+    }
+}
+
+/// The DMP imitation hits the ball and stays up on both legs for ball offsets of ±1 cm.
+#[test]
+fn the_dmp_imitation_of_the_kick_stays_up_and_hits_the_ball_on_either_leg() {
     use nao_kick_sim::motion::dmp_kick::DmpKick;
     use nao_kick_sim::motion::DmpSettings;
     let cfg = WorldConfig::embedded();
     let mut w = World::new(&cfg).unwrap();
     let kin = Kinematics::new(w.description()).unwrap();
-    let bez = BezierKick::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/kicks/sim_forward.toml"))).unwrap();
-    let kick = DmpKick::imitate(&bez, &DmpSettings { n_weights: 60, final_phase: 0.1, ..DmpSettings::default() }).unwrap();
-    for (i, dx) in [-0.01, 0.0, 0.01].iter().enumerate() {
-        w.reset(i as u64);
-        let p = w.ball_start() + Vector3::new(*dx, *dx, 0.0);
-        w.set_ball(p, Vector3::zeros(), false).unwrap();
-        let o = run_kick(&mut w, &kin, &kick, Side::Right, KickSettings::default(), 3.0, None).unwrap();
-        assert!(o.fell.is_none(), "ball offset {dx}: {o:?}");
-        if *dx == 0.0 {
-            assert!(o.hit, "the nominal ball is missed: {o:?}");
+    let kick = DmpKick::imitate(
+        &forward_kick(),
+        &DmpSettings {
+            n_weights: 60,
+            final_phase: 0.1,
+            ..DmpSettings::default()
+        },
+    )
+    .unwrap();
+    for side in [Side::Right, Side::Left] {
+        let sign = if side == Side::Right { -1.0 } else { 1.0 };
+        for (i, dx) in [-0.01, 0.0, 0.01].iter().enumerate() {
+            w.reset(i as u64);
+            let p = w.ball_start_for(side) + Vector3::new(*dx, sign * dx, 0.0);
+            w.set_ball(p, Vector3::zeros(), false).unwrap();
+            let o = run_kick(
+                &mut w,
+                &kin,
+                &kick,
+                side,
+                KickSettings::default(),
+                3.0,
+                None,
+            )
+            .unwrap();
+            assert!(
+                o.fell.is_none() && o.hit,
+                "{side:?}, ball offset {dx}: {o:?}"
+            );
+            assert!(
+                o.max_zmp_outside_m < ZMP_TOLERANCE_M,
+                "{side:?}, ball offset {dx}: ZMP outside by {}",
+                o.max_zmp_outside_m
+            );
         }
     }
 }

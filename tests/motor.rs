@@ -3,8 +3,8 @@
 use nao_kick_sim::config::{ConfigSource, DEFAULT_WORLD_TOML};
 use nao_kick_sim::motor::data::{Recording, Series, Trial};
 use nao_kick_sim::motor::identify::{
-    fit_joint, fit_joint_and_delay, leg_motors, measure_delays, prediction_errors, simulate_delay_experiment, simulate_step_responses,
-    simulate_walking,
+    fit_joint, fit_joint_and_delay, leg_motors, measure_delays, prediction_errors,
+    simulate_delay_experiment, simulate_step_responses, simulate_walking,
 };
 use nao_kick_sim::motor::model::{simulate, Discretisation, MotorParams};
 use nao_kick_sim::{Joint, WorldConfig};
@@ -19,15 +19,26 @@ fn the_delay_histogram_mode_is_30_ms_for_every_leg_motor() {
     assert_eq!(d.len(), 11);
     for (j, s) in d {
         assert_eq!(s.samples_s.len() + s.not_seen, 100, "{}", j.name());
-        assert!((s.mode_s - 0.03).abs() < 1e-9, "{}: mode {}", j.name(), s.mode_s);
+        assert!(
+            (s.mode_s - 0.03).abs() < 1e-9,
+            "{}: mode {}",
+            j.name(),
+            s.mode_s
+        );
     }
 }
 
 #[test]
 fn a_joint_configured_at_40_ms_shows_a_40_ms_mode() {
-    let text = DEFAULT_WORLD_TOML.replacen("\n[actuator.joints.RKneePitch]\n", "\n[actuator.joints.RKneePitch]\ndelay = { delay_s = 0.04 }\n", 1);
+    let text = DEFAULT_WORLD_TOML.replacen(
+        "\n[actuator.joints.RKneePitch]\n",
+        "\n[actuator.joints.RKneePitch]\ndelay = { delay_s = 0.04 }\n",
+        1,
+    );
     let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
-    let d = measure_delays(&simulate_delay_experiment(&cfg, &[Joint::RKneePitch, Joint::LKneePitch], 30, 3).unwrap());
+    let d = measure_delays(
+        &simulate_delay_experiment(&cfg, &[Joint::RKneePitch, Joint::LKneePitch], 30, 3).unwrap(),
+    );
     assert!((d[&Joint::RKneePitch].mode_s - 0.04).abs() < 1e-9);
     assert!((d[&Joint::LKneePitch].mode_s - 0.03).abs() < 1e-9);
 }
@@ -36,7 +47,13 @@ fn a_joint_configured_at_40_ms_shows_a_40_ms_mode() {
 /// is told only the data (and the dead time, which the delay experiment measures).
 #[test]
 fn the_fit_recovers_a_known_second_order_model_from_noisy_quantised_steps() {
-    let truth = MotorParams { t_s: 0.025, d: 0.8, k: 1.0, v_max_rad_s: 3.0, delay_s: 0.03 };
+    let truth = MotorParams {
+        t_s: 0.025,
+        d: 0.8,
+        k: 1.0,
+        v_max_rad_s: 3.0,
+        delay_s: 0.03,
+    };
     let disc = Discretisation::default();
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     let q = 0.1f64.to_radians();
@@ -53,27 +70,51 @@ fn the_fit_recovers_a_known_second_order_model_from_noisy_quantised_steps() {
             })
             .collect();
         let mut joints = BTreeMap::new();
-        joints.insert(Joint::LKneePitch, Series { command: u.clone(), measured });
-        rec.trials.push(Trial { id: id as u64, time: (0..u.len()).map(|k| k as f64 * 0.01).collect(), joints });
+        joints.insert(
+            Joint::LKneePitch,
+            Series {
+                command: u.clone(),
+                measured,
+            },
+        );
+        rec.trials.push(Trial {
+            id: id as u64,
+            time: (0..u.len()).map(|k| k as f64 * 0.01).collect(),
+            joints,
+        });
     }
     // the dead time is found with the other parameters (0–60 ms in 10 ms steps)
     let candidates: Vec<f64> = (0..=6).map(|k| k as f64 * 0.01).collect();
-    let fit = fit_joint_and_delay(&rec, Joint::LKneePitch, &candidates, 1).unwrap().params;
+    let fit = fit_joint_and_delay(&rec, Joint::LKneePitch, &candidates, 1)
+        .unwrap()
+        .params;
     assert!((fit.delay_s - 0.03).abs() < 1e-9, "delay {}", fit.delay_s);
     println!("fitted {fit:?} against {truth:?}");
     // issue bound: 10 % on T, D and V_max
-    assert!((fit.t_s - truth.t_s).abs() < 0.1 * truth.t_s, "T {}", fit.t_s);
+    assert!(
+        (fit.t_s - truth.t_s).abs() < 0.1 * truth.t_s,
+        "T {}",
+        fit.t_s
+    );
     assert!((fit.d - truth.d).abs() < 0.1 * truth.d, "D {}", fit.d);
-    assert!((fit.v_max_rad_s - truth.v_max_rad_s).abs() < 0.1 * truth.v_max_rad_s, "V {}", fit.v_max_rad_s);
+    assert!(
+        (fit.v_max_rad_s - truth.v_max_rad_s).abs() < 0.1 * truth.v_max_rad_s,
+        "V {}",
+        fit.v_max_rad_s
+    );
 }
 
 fn fitted_sim_params(cfg: &WorldConfig) -> BTreeMap<Joint, MotorParams> {
     let steps = simulate_step_responses(cfg, &leg_motors(), &[0.05, 0.1, 0.2, 0.4]).unwrap();
-    leg_motors().into_iter().map(|j| (j, fit_joint(&steps, j, 0.03, 1).unwrap().params)).collect()
+    leg_motors()
+        .into_iter()
+        .map(|j| (j, fit_joint(&steps, j, 0.03, 1).unwrap().params))
+        .collect()
 }
 
 #[test]
-fn on_the_simulated_robot_the_model_predicts_30_ms_ahead_at_the_papers_accuracy_and_beats_both_baselines() {
+fn on_the_simulated_robot_the_model_predicts_30_ms_ahead_at_the_papers_accuracy_and_beats_both_baselines(
+) {
     let cfg = WorldConfig::embedded();
     let params = fitted_sim_params(&cfg);
     let walk = simulate_walking(&cfg, 5.0, 1).unwrap();
@@ -81,8 +122,21 @@ fn on_the_simulated_robot_the_model_predicts_30_ms_ahead_at_the_papers_accuracy_
     assert_eq!(e.len(), 11);
     for (j, x) in &e {
         // the paper's Table 1 spans 0.048°–0.363°: "same order" = within 0.02°–0.5°
-        assert!((0.02..0.5).contains(&x.model_mean_deg), "{}: {}°", j.name(), x.model_mean_deg);
-        assert!(x.model_mean_deg < x.last_measured_mean_deg, "{} loses to last measured", j.name());
-        assert!(x.model_mean_deg < x.command_reached_mean_deg, "{} loses to command reached", j.name());
+        assert!(
+            (0.02..0.5).contains(&x.model_mean_deg),
+            "{}: {}°",
+            j.name(),
+            x.model_mean_deg
+        );
+        assert!(
+            x.model_mean_deg < x.last_measured_mean_deg,
+            "{} loses to last measured",
+            j.name()
+        );
+        assert!(
+            x.model_mean_deg < x.command_reached_mean_deg,
+            "{} loses to command reached",
+            j.name()
+        );
     }
 }

@@ -30,7 +30,10 @@ fn full_model_also_stands() {
     cfg.robot.model = ModelKind::Full;
     let mut w = World::new(&cfg).unwrap();
     let s = run_stand(&mut w, 10.0, None, false).unwrap();
-    assert!(!s.fell && s.max_torso_tilt_deg < 5.0 && s.only_soles_touched, "{s:?}");
+    assert!(
+        !s.fell && s.max_torso_tilt_deg < 5.0 && s.only_soles_touched,
+        "{s:?}"
+    );
 }
 
 #[test]
@@ -50,13 +53,22 @@ fn total_mass_and_zero_pose_com_match_the_nao_facts() {
     cfg.robot.stand_pose_rad.clear();
     let w = World::new(&cfg).unwrap();
     // FACTS.md: 5.30535 kg; 0.1 % relative
-    assert!((w.robot_mass() - 5.30535).abs() / 5.30535 < 1e-3, "mass {}", w.robot_mass());
+    assert!(
+        (w.robot_mass() - 5.30535).abs() / 5.30535 < 1e-3,
+        "mass {}",
+        w.robot_mass()
+    );
     let c = w.torso_pose().inverse() * Point3::from(w.com());
     // FACTS.md gives the zero-pose COM in the torso frame as (21.2, 0, −35.6) mm, rounded to
     // 0.1 mm; each component must lie within that rounding (±0.05 mm, ≈ 0.1 % of the 41 mm norm).
     let facts = Vector3::new(21.2e-3, 0.0, -35.6e-3);
     for k in 0..3 {
-        assert!((c[k] - facts[k]).abs() <= 0.05e-3 + 1e-7, "COM {:?} vs {:?}", c, facts);
+        assert!(
+            (c[k] - facts[k]).abs() <= 0.05e-3 + 1e-7,
+            "COM {:?} vs {:?}",
+            c,
+            facts
+        );
     }
 }
 
@@ -71,7 +83,10 @@ fn zero_pose_com_matches_the_reference_urdf_computed_independently() {
     cfg.robot.stand_pose_rad.clear();
     let w = World::new(&cfg).unwrap();
     let c = w.torso_pose().inverse() * Point3::from(w.com());
-    assert!((c.coords - robot).norm() < 1e-3 * robot.norm(), "{c:?} vs {robot:?}");
+    assert!(
+        (c.coords - robot).norm() < 1e-3 * robot.norm(),
+        "{c:?} vs {robot:?}"
+    );
 }
 
 /// Minimal URDF reading for the check above: link frame = sum of joint origins to the torso.
@@ -89,10 +104,15 @@ fn rapier3d_urdf_free_parse(text: &str) -> Vector3<f64> {
     for block in text.split("<joint ").skip(1) {
         let block = &block[..block.find("</joint>").unwrap_or(block.len())];
         // `<joint` also names joints inside Gazebo transmission blocks: keep real joints only
-        let (Some(pi), Some(ci)) = (block.find("<parent"), block.find("<child")) else { continue };
+        let (Some(pi), Some(ci)) = (block.find("<parent"), block.find("<child")) else {
+            continue;
+        };
         let parent = attr(&block[pi..], "link").unwrap();
         let child = attr(&block[ci..], "link").unwrap();
-        let origin = block.find("<origin").map(|i| vec3(&attr(&block[i..], "xyz").unwrap())).unwrap_or_default();
+        let origin = block
+            .find("<origin")
+            .map(|i| vec3(&attr(&block[i..], "xyz").unwrap()))
+            .unwrap_or_default();
         parent_of.insert(child, (parent, origin));
     }
     let mut sum = Vector3::zeros();
@@ -104,10 +124,18 @@ fn rapier3d_urdf_free_parse(text: &str) -> Vector3<f64> {
             continue; // <link name="..."/>: a frame without inertia
         }
         let body = &block[..block.find("</link>").unwrap()];
-        let Some(i) = body.find("<inertial>") else { continue };
+        let Some(i) = body.find("<inertial>") else {
+            continue;
+        };
         let ine = &body[i..i + body[i..].find("</inertial>").unwrap()];
-        let m: f64 = attr(&ine[ine.find("<mass").unwrap()..], "value").unwrap().parse().unwrap();
-        let com = ine.find("<origin").map(|k| vec3(&attr(&ine[k..], "xyz").unwrap())).unwrap_or_default();
+        let m: f64 = attr(&ine[ine.find("<mass").unwrap()..], "value")
+            .unwrap()
+            .parse()
+            .unwrap();
+        let com = ine
+            .find("<origin")
+            .map(|k| vec3(&attr(&ine[k..], "xyz").unwrap()))
+            .unwrap_or_default();
         let mut p = com;
         let mut l = name.clone();
         while let Some((parent, o)) = parent_of.get(&l) {
@@ -135,17 +163,26 @@ fn joint_limits_are_honoured_and_hip_yaw_pitch_joints_stay_equal() {
         cmd[Joint::RKneePitch.index()] = -3.0 * s;
         w.control_step(&cmd).unwrap();
         let q = w.true_joint_angles();
-        worst_coupling = worst_coupling.max((q[Joint::LHipYawPitch.index()] - q[Joint::RHipYawPitch.index()]).abs());
+        worst_coupling = worst_coupling
+            .max((q[Joint::LHipYawPitch.index()] - q[Joint::RHipYawPitch.index()]).abs());
         for j in Joint::ALL {
             let spec = w.description().spec(j);
             // commands are clipped to the limits; Rapier enforces joint limits as constraints of
             // the 5 ms step, and a knee driven at its 38.8 rad/s limit travels 0.19 rad per step,
             // so allow 0.03 rad (1.7°) past a limit
             assert!(w.commands()[j.index()] >= spec.lower && w.commands()[j.index()] <= spec.upper);
-            assert!(q[j.index()] > spec.lower - 0.03 && q[j.index()] < spec.upper + 0.03, "{} at {}", j.name(), q[j.index()]);
+            assert!(
+                q[j.index()] > spec.lower - 0.03 && q[j.index()] < spec.upper + 0.03,
+                "{} at {}",
+                j.name(),
+                q[j.index()]
+            );
         }
     }
-    assert!(worst_coupling < 1e-6, "HipYawPitch mismatch {worst_coupling}");
+    assert!(
+        worst_coupling < 1e-6,
+        "HipYawPitch mismatch {worst_coupling}"
+    );
 }
 
 /// Ticks from a step command to the first sensor reading that differs from the pre-step reading.
@@ -160,7 +197,11 @@ fn measured_dead_ticks(cfg: &WorldConfig, joint: Joint, step: f64, suspended: bo
     let mut cmd = stand;
     let spec = w.description().spec(joint);
     let target = stand[joint.index()] + step;
-    cmd[joint.index()] = if target < spec.upper { target } else { stand[joint.index()] - step };
+    cmd[joint.index()] = if target < spec.upper {
+        target
+    } else {
+        stand[joint.index()] - step
+    };
     for tick in 1..=20 {
         w.control_step(&cmd).unwrap();
         if w.sensors().joint_angles[joint.index()] != before {
@@ -186,7 +227,11 @@ fn a_step_command_shows_in_the_sensors_after_the_configured_dead_time() {
 
 #[test]
 fn a_joint_configured_with_40_ms_shows_40_ms_and_others_keep_30() {
-    let text = DEFAULT_WORLD_TOML.replacen("\n[actuator.joints.LKneePitch]\n", "\n[actuator.joints.LKneePitch]\ndelay = { delay_s = 0.04 }\n", 1);
+    let text = DEFAULT_WORLD_TOML.replacen(
+        "\n[actuator.joints.LKneePitch]\n",
+        "\n[actuator.joints.LKneePitch]\ndelay = { delay_s = 0.04 }\n",
+        1,
+    );
     let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
     assert_eq!(measured_dead_ticks(&cfg, Joint::LKneePitch, 0.1, true), 4);
     assert_eq!(measured_dead_ticks(&cfg, Joint::RKneePitch, 0.1, true), 3);
@@ -203,7 +248,11 @@ fn ball_rolls_to_the_calibrated_distance_and_a_quarter_as_far_at_half_speed() {
     assert!(fast.came_to_rest);
     // calibrated to v²/(2·c·g) = 4.5 m; 2 % for the discrete stop and contact effects
     let expected = 9.0 / (2.0 * cfg.turf.rolling_resistance * cfg.physics.gravity_m_s2);
-    assert!((fast.rest_distance_m - expected).abs() < 0.02 * expected, "{} vs {expected}", fast.rest_distance_m);
+    assert!(
+        (fast.rest_distance_m - expected).abs() < 0.02 * expected,
+        "{} vs {expected}",
+        fast.rest_distance_m
+    );
     assert!((4.0..=5.0).contains(&fast.rest_distance_m));
     w.reset(0);
     let slow = roll_ball(&mut w, 1.5, 30.0).unwrap();
@@ -222,7 +271,10 @@ fn stand_trace(cfg: &WorldConfig) -> String {
 #[test]
 fn same_config_gives_a_bit_identical_trace_and_reset_equals_a_fresh_world() {
     let mut cfg = WorldConfig::embedded();
-    cfg.actuator.default.noise = Some(nao_kick_sim::effects::Noise { enabled: true, std_rad: 0.001 });
+    cfg.actuator.default.noise = Some(nao_kick_sim::effects::Noise {
+        enabled: true,
+        std_rad: 0.001,
+    });
     let a = stand_trace(&cfg);
     let b = stand_trace(&cfg);
     assert_eq!(a, b);
@@ -252,22 +304,52 @@ fn bad_world_inputs_get_errors_naming_file_and_field() {
     let e = WorldConfig::from_file(&p).unwrap_err().to_string();
     assert!(e.contains("w.toml") && e.contains("spin"), "{e}");
     // NaN gain
-    std::fs::write(&p, DEFAULT_WORLD_TOML.replace("kd_nms_per_rad = 1.0", "kd_nms_per_rad = nan")).unwrap();
+    std::fs::write(
+        &p,
+        DEFAULT_WORLD_TOML.replace("kd_nms_per_rad = 1.0", "kd_nms_per_rad = nan"),
+    )
+    .unwrap();
     let e = WorldConfig::from_file(&p).unwrap_err().to_string();
-    assert!(e.contains("w.toml") && e.contains("servo.leg.kd_nms_per_rad"), "{e}");
+    assert!(
+        e.contains("w.toml") && e.contains("servo.leg.kd_nms_per_rad"),
+        "{e}"
+    );
     // negative delay on one joint
-    std::fs::write(&p, DEFAULT_WORLD_TOML.replacen("\n[actuator.joints.RAnkleRoll]\n", "\n[actuator.joints.RAnkleRoll]\ndelay = { delay_s = -0.02 }\n", 1)).unwrap();
+    std::fs::write(
+        &p,
+        DEFAULT_WORLD_TOML.replacen(
+            "\n[actuator.joints.RAnkleRoll]\n",
+            "\n[actuator.joints.RAnkleRoll]\ndelay = { delay_s = -0.02 }\n",
+            1,
+        ),
+    )
+    .unwrap();
     let e = WorldConfig::from_file(&p).unwrap_err().to_string();
-    assert!(e.contains("actuator.joints.RAnkleRoll.delay.delay_s"), "{e}");
+    assert!(
+        e.contains("actuator.joints.RAnkleRoll.delay.delay_s"),
+        "{e}"
+    );
     // missing URDF
-    std::fs::write(&p, DEFAULT_WORLD_TOML.replace("robot/nao_v5.urdf", "robot/none.urdf")).unwrap();
+    std::fs::write(
+        &p,
+        DEFAULT_WORLD_TOML.replace("robot/nao_v5.urdf", "robot/none.urdf"),
+    )
+    .unwrap();
     let cfg = WorldConfig::from_file(&p).unwrap();
     let e = World::new(&cfg).err().unwrap().to_string();
     assert!(e.contains("none.urdf"), "{e}");
     // malformed URDF
     std::fs::create_dir_all(dir.path().join("robot")).unwrap();
-    std::fs::write(dir.path().join("robot/bad.urdf"), "<robot name=\"x\"><link name=\"torso\"").unwrap();
-    std::fs::write(&p, DEFAULT_WORLD_TOML.replace("robot/nao_v5.urdf", "robot/bad.urdf")).unwrap();
+    std::fs::write(
+        dir.path().join("robot/bad.urdf"),
+        "<robot name=\"x\"><link name=\"torso\"",
+    )
+    .unwrap();
+    std::fs::write(
+        &p,
+        DEFAULT_WORLD_TOML.replace("robot/nao_v5.urdf", "robot/bad.urdf"),
+    )
+    .unwrap();
     let cfg = WorldConfig::from_file(&p).unwrap();
     let e = World::new(&cfg).err().unwrap().to_string();
     assert!(e.contains("bad.urdf") && e.contains("malformed"), "{e}");
@@ -287,7 +369,8 @@ fn a_nan_command_is_an_error_not_a_nan_state() {
     let e = w.control_step(&cmd).unwrap_err().to_string();
     assert!(e.contains("LKneePitch"), "{e}");
     // the world is still usable
-    w.control_step(w.stand_pose().clone().as_ref().try_into().unwrap()).unwrap();
+    w.control_step(w.stand_pose().clone().as_ref().try_into().unwrap())
+        .unwrap();
     assert!(w.com().iter().all(|x| x.is_finite()));
 }
 
@@ -296,6 +379,9 @@ fn absurd_ball_speed_is_reported_as_a_blow_up() {
     let mut w = World::new(&WorldConfig::embedded()).unwrap();
     let p = w.ball_start() + Vector3::new(1.0, 0.0, 0.0);
     w.set_ball(p, Vector3::new(80.0, 0.0, 0.0), false).unwrap();
-    let e = w.control_step(&w.stand_pose().clone()).unwrap_err().to_string();
+    let e = w
+        .control_step(&w.stand_pose().clone())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("blow-up") && e.contains("ball"), "{e}");
 }

@@ -8,7 +8,15 @@ fn main() {
     let env0 = KickEnv::new(KickEnvConfig::default()).unwrap();
     let d = env0.action_dim();
     let eval = Evaluator::new(2, 1).unwrap();
-    let mut es = CmaEs::new(&vec![0.0; d], 0.3, CmaOptions { seed: 1, ..Default::default() }).unwrap();
+    let mut es = CmaEs::new(
+        &vec![0.0; d],
+        0.3,
+        CmaOptions {
+            seed: 1,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let t0 = std::time::Instant::now();
     for g in 0..30 {
         let xs = es.ask();
@@ -19,6 +27,12 @@ fn main() {
         });
         es.tell(&v).unwrap();
         let best = v.iter().cloned().fold(f64::INFINITY, f64::min);
-        println!("gen {g}: best reward {:.3} (so far {:.3}) sigma {:.3} t {:.1}s", -best, -es.best().1, es.sigma(), t0.elapsed().as_secs_f64());
+        println!(
+            "gen {g}: best reward {:.3} (so far {:.3}) sigma {:.3} t {:.1}s",
+            -best,
+            -es.best().1,
+            es.sigma(),
+            t0.elapsed().as_secs_f64()
+        );
     }
 }

@@ -58,7 +58,10 @@ pub struct RewardConfig {
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        RewardConfig { fall_penalty: -1.0, zmp_penalty_per_m: 10.0 }
+        RewardConfig {
+            fall_penalty: -1.0,
+            zmp_penalty_per_m: 10.0,
+        }
     }
 }
 
@@ -87,9 +90,16 @@ impl Default for KickEnvConfig {
     fn default() -> Self {
         KickEnvConfig {
             world: WorldConfig::embedded(),
-            base_kick: BezierKick::from_toml_str(DEFAULT_KICK, "<embedded configs/kicks/sim_forward.toml>")
-                .expect("the shipped kick is valid"),
-            dmp: DmpSettings { n_weights: 30, final_phase: 0.1, ..DmpSettings::default() },
+            base_kick: BezierKick::from_toml_str(
+                DEFAULT_KICK,
+                "<embedded configs/kicks/sim_forward.toml>",
+            )
+            .expect("the shipped kick is valid"),
+            dmp: DmpSettings {
+                n_weights: 30,
+                final_phase: 0.1,
+                ..DmpSettings::default()
+            },
             action: ActionMode::Offset { scale: 0.5 },
             reward: RewardConfig::default(),
             leg: Side::Right,
@@ -157,7 +167,14 @@ impl KickEnv {
                 std::iter::repeat_n(rms, n)
             })
             .collect();
-        Ok(KickEnv { cfg, world, kin, base, scales, seed: 0 })
+        Ok(KickEnv {
+            cfg,
+            world,
+            kin,
+            base,
+            scales,
+            seed: 0,
+        })
     }
 
     /// Length of the action vector.
@@ -177,7 +194,9 @@ impl KickEnv {
         self.seed = seed;
         self.place(seed);
         let ball = self.world.ball_position();
-        let foot = self.world.sole_poses()[if self.cfg.leg == Side::Left { 0 } else { 1 }].translation.vector;
+        let foot = self.world.sole_poses()[if self.cfg.leg == Side::Left { 0 } else { 1 }]
+            .translation
+            .vector;
         let mut obs = vec![ball.x - foot.x, ball.y - foot.y];
         obs.extend(self.world.sensors().joint_angles.iter().copied());
         obs
@@ -201,7 +220,12 @@ impl KickEnv {
     }
 
     /// The kick file for an action (to save a learned kick).
-    pub fn kick_file_for(&self, action: &[f64], name: &str, source: &str) -> Result<DmpKickFile, EnvError> {
+    pub fn kick_file_for(
+        &self,
+        action: &[f64],
+        name: &str,
+        source: &str,
+    ) -> Result<DmpKickFile, EnvError> {
         let mut f = self.base.clone();
         f.dmp.set_flat_weights(&self.weights_for(action)?)?;
         f.name = name.into();
@@ -213,7 +237,10 @@ impl KickEnv {
     pub fn weights_for(&self, action: &[f64]) -> Result<Vec<f64>, EnvError> {
         let d = self.action_dim();
         if action.len() != d {
-            return Err(EnvError::BadAction(format!("expected {d} values, got {}", action.len())));
+            return Err(EnvError::BadAction(format!(
+                "expected {d} values, got {}",
+                action.len()
+            )));
         }
         if let Some(i) = action.iter().position(|a| !a.is_finite()) {
             return Err(EnvError::BadAction(format!("action[{i}] is {}", action[i])));
@@ -240,7 +267,15 @@ impl KickEnv {
         let (outcome, blow_up) = match DmpKick::new(file) {
             Ok(kick) => {
                 self.place(self.seed);
-                match run_kick(&mut self.world, &self.kin, &kick, self.cfg.leg, KickSettings::default(), self.cfg.max_roll_s, None) {
+                match run_kick(
+                    &mut self.world,
+                    &self.kin,
+                    &kick,
+                    self.cfg.leg,
+                    KickSettings::default(),
+                    self.cfg.max_roll_s,
+                    None,
+                ) {
                     Ok(o) => (Some(o), None),
                     Err(e) => (None, Some(e.to_string())),
                 }
@@ -251,13 +286,21 @@ impl KickEnv {
             Some(o) => {
                 let along = o.ball_rest[0] - o.ball_start[0];
                 let fell = o.fell.is_some();
-                (if fell { 0.0 } else { along }, if fell { r.fall_penalty } else { 0.0 }, -r.zmp_penalty_per_m * o.max_zmp_outside_m)
+                (
+                    if fell { 0.0 } else { along },
+                    if fell { r.fall_penalty } else { 0.0 },
+                    -r.zmp_penalty_per_m * o.max_zmp_outside_m,
+                )
             }
             None => (0.0, r.fall_penalty, 0.0),
         };
         let reward = distance_term + fall_term + zmp_term;
         Ok(StepResult {
-            reward: if reward.is_finite() { reward } else { r.fall_penalty },
+            reward: if reward.is_finite() {
+                reward
+            } else {
+                r.fall_penalty
+            },
             terminated: true,
             truncated: false,
             info: StepInfo {

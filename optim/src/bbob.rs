@@ -48,7 +48,9 @@ fn t_osz(x: f64) -> f64 {
 
 /// A random orthogonal matrix (Gram–Schmidt on a Gaussian matrix), as BBOB draws its rotations.
 fn random_rotation(n: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<f64>> {
-    let mut m: Vec<Vec<f64>> = (0..n).map(|_| (0..n).map(|_| rng.sample(StandardNormal)).collect()).collect();
+    let mut m: Vec<Vec<f64>> = (0..n)
+        .map(|_| (0..n).map(|_| rng.sample(StandardNormal)).collect())
+        .collect();
     for i in 0..n {
         for j in 0..i {
             let d: f64 = (0..n).map(|k| m[i][k] * m[j][k]).sum();
@@ -67,9 +69,17 @@ impl BbobInstance {
     /// BBOB), a random rotation for the ellipsoid.
     pub fn new(f: BbobFunction, n: usize, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let span = if f == BbobFunction::Rosenbrock { 3.0 } else { 4.0 };
+        let span = if f == BbobFunction::Rosenbrock {
+            3.0
+        } else {
+            4.0
+        };
         let xopt = (0..n).map(|_| rng.random_range(-span..span)).collect();
-        let rot = if f == BbobFunction::Ellipsoid { random_rotation(n, &mut rng) } else { Vec::new() };
+        let rot = if f == BbobFunction::Ellipsoid {
+            random_rotation(n, &mut rng)
+        } else {
+            Vec::new()
+        };
         BbobInstance { f, xopt, rot }
     }
 
@@ -77,18 +87,32 @@ impl BbobInstance {
     pub fn eval(&self, x: &[f64]) -> f64 {
         let n = x.len();
         match self.f {
-            BbobFunction::Sphere => x.iter().zip(&self.xopt).map(|(a, b)| (a - b) * (a - b)).sum(),
+            BbobFunction::Sphere => x
+                .iter()
+                .zip(&self.xopt)
+                .map(|(a, b)| (a - b) * (a - b))
+                .sum(),
             BbobFunction::Rosenbrock => {
                 let scale = 1f64.max((n as f64).sqrt() / 8.0);
-                let z: Vec<f64> = x.iter().zip(&self.xopt).map(|(a, b)| scale * (a - b) + 1.0).collect();
-                z.windows(2).map(|w| 100.0 * (w[0] * w[0] - w[1]).powi(2) + (w[0] - 1.0).powi(2)).sum()
+                let z: Vec<f64> = x
+                    .iter()
+                    .zip(&self.xopt)
+                    .map(|(a, b)| scale * (a - b) + 1.0)
+                    .collect();
+                z.windows(2)
+                    .map(|w| 100.0 * (w[0] * w[0] - w[1]).powi(2) + (w[0] - 1.0).powi(2))
+                    .sum()
             }
             BbobFunction::Ellipsoid => {
                 let d: Vec<f64> = x.iter().zip(&self.xopt).map(|(a, b)| a - b).collect();
                 (0..n)
                     .map(|i| {
                         let zi = t_osz(self.rot[i].iter().zip(&d).map(|(r, v)| r * v).sum());
-                        let e = if n > 1 { 6.0 * i as f64 / (n - 1) as f64 } else { 0.0 };
+                        let e = if n > 1 {
+                            6.0 * i as f64 / (n - 1) as f64
+                        } else {
+                            0.0
+                        };
                         10f64.powf(e) * zi * zi
                     })
                     .sum()
@@ -108,7 +132,11 @@ mod tests {
 
     #[test]
     fn each_function_is_zero_at_its_optimum_and_positive_elsewhere() {
-        for f in [BbobFunction::Sphere, BbobFunction::Rosenbrock, BbobFunction::Ellipsoid] {
+        for f in [
+            BbobFunction::Sphere,
+            BbobFunction::Rosenbrock,
+            BbobFunction::Ellipsoid,
+        ] {
             let inst = BbobInstance::new(f, 10, 3);
             assert!(inst.eval(inst.xopt()).abs() < 1e-12, "{f:?}");
             let mut x = inst.xopt().to_vec();

@@ -82,23 +82,32 @@ impl Params {
     pub fn with_lambda(n: usize, lambda: usize, set: ParamSet) -> Self {
         let nf = n as f64;
         let mu = lambda / 2;
-        let raw: Vec<f64> = (1..=lambda).map(|i| ((lambda as f64 + 1.0) / 2.0).ln() - (i as f64).ln()).collect();
+        let raw: Vec<f64> = (1..=lambda)
+            .map(|i| ((lambda as f64 + 1.0) / 2.0).ln() - (i as f64).ln())
+            .collect();
         let pos_sum: f64 = raw.iter().filter(|w| **w > 0.0).sum();
         let pos_sq: f64 = raw.iter().filter(|w| **w > 0.0).map(|w| w * w).sum();
         let mu_eff = pos_sum * pos_sum / pos_sq;
         let neg_sum: f64 = raw.iter().filter(|w| **w < 0.0).map(|w| -w).sum();
         let neg_sq: f64 = raw.iter().filter(|w| **w < 0.0).map(|w| w * w).sum();
-        let mu_eff_neg = if neg_sq > 0.0 { neg_sum * neg_sum / neg_sq } else { 0.0 };
+        let mu_eff_neg = if neg_sq > 0.0 {
+            neg_sum * neg_sum / neg_sq
+        } else {
+            0.0
+        };
         let c_c = (4.0 + mu_eff / nf) / (nf + 4.0 + 2.0 * mu_eff / nf);
         let (c1, c_mu, c_sigma) = match set {
             ParamSet::Pycma => {
                 let c1 = 2.0 / ((nf + 1.3).powi(2) + mu_eff) * (lambda as f64 / 6.0).min(1.0);
-                let c_mu = (1.0 - c1).min(2.0 * (0.25 + mu_eff + 1.0 / mu_eff - 2.0) / ((nf + 2.0).powi(2) + mu_eff));
+                let c_mu = (1.0 - c1).min(
+                    2.0 * (0.25 + mu_eff + 1.0 / mu_eff - 2.0) / ((nf + 2.0).powi(2) + mu_eff),
+                );
                 (c1, c_mu, (mu_eff + 2.0) / (nf + mu_eff + 3.0))
             }
             ParamSet::Tutorial => {
                 let c1 = 2.0 / ((nf + 1.3).powi(2) + mu_eff);
-                let c_mu = (1.0 - c1).min(2.0 * (mu_eff - 2.0 + 1.0 / mu_eff) / ((nf + 2.0).powi(2) + mu_eff));
+                let c_mu = (1.0 - c1)
+                    .min(2.0 * (mu_eff - 2.0 + 1.0 / mu_eff) / ((nf + 2.0).powi(2) + mu_eff));
                 (c1, c_mu, (mu_eff + 2.0) / (nf + mu_eff + 5.0))
             }
         };
@@ -109,10 +118,28 @@ impl Params {
         let neg_scale = alpha_mu.min(alpha_mu_eff).min(alpha_posdef);
         let weights = raw
             .iter()
-            .map(|w| if *w >= 0.0 { w / pos_sum } else { neg_scale * w / neg_sum })
+            .map(|w| {
+                if *w >= 0.0 {
+                    w / pos_sum
+                } else {
+                    neg_scale * w / neg_sum
+                }
+            })
             .collect();
         let chi_n = nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf));
-        Params { n, lambda, mu, weights, mu_eff, c1, c_mu, c_sigma, d_sigma, c_c, chi_n }
+        Params {
+            n,
+            lambda,
+            mu,
+            weights,
+            mu_eff,
+            c1,
+            c_mu,
+            c_sigma,
+            d_sigma,
+            c_c,
+            chi_n,
+        }
     }
 }
 
@@ -138,11 +165,15 @@ impl BoxTransform {
     /// Bounds per coordinate (lower < upper, both finite).
     pub fn new(lower: Vec<f64>, upper: Vec<f64>) -> Result<Self> {
         if lower.len() != upper.len() {
-            return Err(OptimError::InvalidArgument("lower and upper bounds differ in length".into()));
+            return Err(OptimError::InvalidArgument(
+                "lower and upper bounds differ in length".into(),
+            ));
         }
         for (i, (l, u)) in lower.iter().zip(&upper).enumerate() {
             if !(l.is_finite() && u.is_finite()) || l >= u {
-                return Err(OptimError::InvalidArgument(format!("bounds of coordinate {i} are inverted or not finite: [{l}, {u}]")));
+                return Err(OptimError::InvalidArgument(format!(
+                    "bounds of coordinate {i} are inverted or not finite: [{l}, {u}]"
+                )));
             }
         }
         Ok(BoxTransform { lower, upper })
@@ -157,7 +188,10 @@ impl BoxTransform {
                 let al = ((ub - lb) / 20.0).min((1.0 + lb.abs()) / 20.0);
                 let au = ((ub - lb) / 20.0).min((1.0 + ub.abs()) / 20.0);
                 // shift into the period [lb − 2al, ub + 2au), of length 2(ub − lb + al + au)
-                let (lo, hi) = (lb - 2.0 * al - (ub - lb) / 2.0, ub + 2.0 * au + (ub - lb) / 2.0);
+                let (lo, hi) = (
+                    lb - 2.0 * al - (ub - lb) / 2.0,
+                    ub + 2.0 * au + (ub - lb) / 2.0,
+                );
                 let mut y = v;
                 if y < lb - al || y > ub + au {
                     let r = 2.0 * (ub - lb + al + au);
@@ -292,7 +326,10 @@ pub struct CmaEs {
 
 fn finite_vec(name: &str, v: &[f64]) -> Result<()> {
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-        return Err(OptimError::InvalidArgument(format!("{name}[{i}] is {}", v[i])));
+        return Err(OptimError::InvalidArgument(format!(
+            "{name}[{i}] is {}",
+            v[i]
+        )));
     }
     Ok(())
 }
@@ -302,23 +339,36 @@ impl CmaEs {
     pub fn new(x0: &[f64], sigma0: f64, options: CmaOptions) -> Result<Self> {
         let n = x0.len();
         if n == 0 {
-            return Err(OptimError::InvalidArgument("dimension n must be ≥ 1 (x0 is empty)".into()));
+            return Err(OptimError::InvalidArgument(
+                "dimension n must be ≥ 1 (x0 is empty)".into(),
+            ));
         }
         finite_vec("x0", x0)?;
         if !(sigma0.is_finite() && sigma0 > 0.0) {
-            return Err(OptimError::InvalidArgument(format!("sigma0 must be positive and finite, got {sigma0}")));
+            return Err(OptimError::InvalidArgument(format!(
+                "sigma0 must be positive and finite, got {sigma0}"
+            )));
         }
-        let lambda = options.lambda.unwrap_or(4 + (3.0 * (n as f64).ln()).floor() as usize);
+        let lambda = options
+            .lambda
+            .unwrap_or(4 + (3.0 * (n as f64).ln()).floor() as usize);
         if lambda < 2 {
-            return Err(OptimError::InvalidArgument(format!("population size must be ≥ 2, got {lambda}")));
+            return Err(OptimError::InvalidArgument(format!(
+                "population size must be ≥ 2, got {lambda}"
+            )));
         }
         if !(options.eigen_gap_factor.is_finite() && options.eigen_gap_factor >= 0.0) {
-            return Err(OptimError::InvalidArgument(format!("eigen_gap_factor must be ≥ 0, got {}", options.eigen_gap_factor)));
+            return Err(OptimError::InvalidArgument(format!(
+                "eigen_gap_factor must be ≥ 0, got {}",
+                options.eigen_gap_factor
+            )));
         }
         let transform = match &options.bounds {
             Some((l, u)) => {
                 if l.len() != n || u.len() != n {
-                    return Err(OptimError::InvalidArgument(format!("bounds must have {n} entries")));
+                    return Err(OptimError::InvalidArgument(format!(
+                        "bounds must have {n} entries"
+                    )));
                 }
                 Some(BoxTransform::new(l.clone(), u.clone())?)
             }
@@ -369,11 +419,19 @@ impl CmaEs {
                 row *= *d;
             }
             let y = &self.b * y;
-            let genotypes: Vec<DVector<f64>> = y.column_iter().map(|c| &self.mean + c * self.sigma).collect();
+            let genotypes: Vec<DVector<f64>> = y
+                .column_iter()
+                .map(|c| &self.mean + c * self.sigma)
+                .collect();
             self.pending_z = Some(z);
             self.pending = Some(genotypes);
         }
-        self.pending.as_ref().expect("set above").iter().map(|g| self.phenotype(g)).collect()
+        self.pending
+            .as_ref()
+            .expect("set above")
+            .iter()
+            .map(|g| self.phenotype(g))
+            .collect()
     }
 
     fn phenotype(&self, g: &DVector<f64>) -> Vec<f64> {
@@ -390,7 +448,10 @@ impl CmaEs {
         if values.len() != p.lambda {
             let expected = p.lambda;
             self.pending = Some(genotypes);
-            return Err(OptimError::WrongCount { expected, got: values.len() });
+            return Err(OptimError::WrongCount {
+                expected,
+                got: values.len(),
+            });
         }
         let mut f = values.to_vec();
         for (i, v) in f.iter_mut().enumerate() {
@@ -398,7 +459,10 @@ impl CmaEs {
                 match self.options.nan_policy {
                     NanPolicy::Error => {
                         self.pending = Some(genotypes);
-                        return Err(OptimError::NanFitness { index: i, generation: self.generation });
+                        return Err(OptimError::NanFitness {
+                            index: i,
+                            generation: self.generation,
+                        });
                     }
                     NanPolicy::Worst => {
                         self.nan_count += 1;
@@ -434,7 +498,8 @@ impl CmaEs {
         }
         let c_inv_sqrt_yw = &self.b * (&bty * &w_pos);
         let cs = p.c_sigma;
-        self.p_sigma = &self.p_sigma * (1.0 - cs) + c_inv_sqrt_yw * (cs * (2.0 - cs) * p.mu_eff).sqrt();
+        self.p_sigma =
+            &self.p_sigma * (1.0 - cs) + c_inv_sqrt_yw * (cs * (2.0 - cs) * p.mu_eff).sqrt();
         let g = (self.generation + 1) as f64;
         let ps2 = self.p_sigma.norm_squared();
         let h_sigma = ps2 / (1.0 - (1.0 - cs).powf(2.0 * g)) / n < 2.0 + 4.0 / (n + 1.0);
@@ -447,7 +512,11 @@ impl CmaEs {
         let mut scaled = ys.clone();
         for (k, mut col) in scaled.column_iter_mut().enumerate() {
             let wk = p.weights[k];
-            let wo = if wk >= 0.0 { wk } else { wk * n / bty.column(k).norm_squared().max(1e-300) };
+            let wo = if wk >= 0.0 {
+                wk
+            } else {
+                wk * n / bty.column(k).norm_squared().max(1e-300)
+            };
             col *= wo;
         }
         self.cov *= 1.0 + p.c1 * delta_h - p.c1 - p.c_mu * w_sum;
@@ -456,8 +525,14 @@ impl CmaEs {
         let step = (cs / p.d_sigma * (self.p_sigma.norm() / p.chi_n - 1.0)).clamp(-1.0, 1.0);
         self.sigma *= step.exp();
         // C itself is checked at every eigendecomposition (before any sample is drawn from it)
-        if !self.sigma.is_finite() || self.mean.iter().any(|v| !v.is_finite()) || self.p_c.iter().any(|v| !v.is_finite()) {
-            return Err(OptimError::Numerical(format!("non-finite state at generation {} (σ = {})", self.generation, self.sigma)));
+        if !self.sigma.is_finite()
+            || self.mean.iter().any(|v| !v.is_finite())
+            || self.p_c.iter().any(|v| !v.is_finite())
+        {
+            return Err(OptimError::Numerical(format!(
+                "non-finite state at generation {} (σ = {})",
+                self.generation, self.sigma
+            )));
         }
         self.generation += 1;
         // lazy eigendecomposition
@@ -479,20 +554,26 @@ impl CmaEs {
     #[inline(never)]
     fn update_eigen(&mut self) -> Result<()> {
         if self.cov.iter().any(|v| !v.is_finite()) {
-            return Err(OptimError::Numerical(format!("covariance is not finite at generation {}", self.generation)));
+            return Err(OptimError::Numerical(format!(
+                "covariance is not finite at generation {}",
+                self.generation
+            )));
         }
         self.cov = (&self.cov + self.cov.transpose()) * 0.5;
         let eig = self.cov.clone().symmetric_eigen();
         let min = eig.eigenvalues.min();
         if !min.is_finite() || eig.eigenvalues.iter().any(|v| !v.is_finite()) {
-            return Err(OptimError::Numerical("covariance eigenvalues are not finite".into()));
+            return Err(OptimError::Numerical(
+                "covariance eigenvalues are not finite".into(),
+            ));
         }
         let max = eig.eigenvalues.max();
         // keep C numerically positive definite: floor the eigenvalues at max·1e-20
         let floor = max * 1e-20;
         let vals = eig.eigenvalues.map(|v| v.max(floor));
         if min < floor {
-            self.cov = &eig.eigenvectors * DMatrix::from_diagonal(&vals) * eig.eigenvectors.transpose();
+            self.cov =
+                &eig.eigenvectors * DMatrix::from_diagonal(&vals) * eig.eigenvectors.transpose();
         }
         self.b = eig.eigenvectors;
         self.d = vals.map(f64::sqrt);
@@ -519,12 +600,17 @@ impl CmaEs {
             let (lo, hi) = recent
                 .iter()
                 .chain(self.recent.iter())
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                    (a.min(*v), b.max(*v))
+                });
             if hi - lo < self.options.tolfun {
                 return Some(StopReason::Tolfun);
             }
         }
-        let sd_max = (0..p.n).map(|i| self.cov[(i, i)].sqrt()).fold(0.0, f64::max) * self.sigma;
+        let sd_max = (0..p.n)
+            .map(|i| self.cov[(i, i)].sqrt())
+            .fold(0.0, f64::max)
+            * self.sigma;
         let pc_max = self.p_c.amax() * self.sigma;
         if sd_max < self.options.tolx && pc_max < self.options.tolx {
             return Some(StopReason::Tolx);
@@ -631,7 +717,9 @@ pub fn minimize(
         Restarts::None => 0,
         Restarts::Ipop(k) | Restarts::Bipop(k) => k,
     };
-    let default_lambda = options.lambda.unwrap_or(4 + (3.0 * (x0.len() as f64).ln()).floor() as usize);
+    let default_lambda = options
+        .lambda
+        .unwrap_or(4 + (3.0 * (x0.len() as f64).ln()).floor() as usize);
     let mut best: Option<(Vec<f64>, f64)> = None;
     let mut evals = 0;
     let mut large_lambda = default_lambda;
@@ -648,7 +736,9 @@ pub fn minimize(
             if small {
                 let u: f64 = rand::Rng::random(&mut seed_rng);
                 let v: f64 = rand::Rng::random(&mut seed_rng);
-                let lam = (default_lambda as f64 * (0.5 * large_lambda as f64 / default_lambda as f64).powf(u * u)).floor() as usize;
+                let lam = (default_lambda as f64
+                    * (0.5 * large_lambda as f64 / default_lambda as f64).powf(u * u))
+                .floor() as usize;
                 opts.lambda = Some(lam.max(default_lambda));
                 s0 = sigma0 * 10f64.powf(-2.0 * v);
             } else {
@@ -682,11 +772,23 @@ pub fn minimize(
         last_stop = es.stop().cloned().expect("loop ended on a stop");
         if matches!(last_stop, StopReason::Ftarget | StopReason::MaxFevals) {
             let (x, f) = best.expect("at least one run");
-            return Ok(MinimizeResult { x, f, evaluations: evals, stop: last_stop, restarts: r });
+            return Ok(MinimizeResult {
+                x,
+                f,
+                evaluations: evals,
+                stop: last_stop,
+                restarts: r,
+            });
         }
     }
     let (x, f) = best.expect("at least one run");
-    Ok(MinimizeResult { x, f, evaluations: evals, stop: last_stop, restarts: max_restarts })
+    Ok(MinimizeResult {
+        x,
+        f,
+        evaluations: evals,
+        stop: last_stop,
+        restarts: max_restarts,
+    })
 }
 
 #[cfg(test)]
@@ -701,9 +803,22 @@ mod tests {
     #[test]
     fn pycma_parameters_match_the_reference_values() {
         for (n, lambda, mu_eff, c1, c_mu, c_sigma, d_sigma, c_c) in [
-            (10, 10, 3.1673, 0.0152838, 0.0235518, 0.319614, 1.31961, 0.29499),
-            (20, 12, 3.72946, 0.00437235, 0.00921656, 0.21435, 1.21435, 0.171767),
-            (100, 17, 5.09619, 0.000194803, 0.000680638, 0.065647, 1.06565, 0.0389134),
+            (
+                10, 10, 3.1673, 0.0152838, 0.0235518, 0.319614, 1.31961, 0.29499,
+            ),
+            (
+                20, 12, 3.72946, 0.00437235, 0.00921656, 0.21435, 1.21435, 0.171767,
+            ),
+            (
+                100,
+                17,
+                5.09619,
+                0.000194803,
+                0.000680638,
+                0.065647,
+                1.06565,
+                0.0389134,
+            ),
         ] {
             let p = Params::new(n, ParamSet::Pycma);
             assert_eq!(p.lambda, lambda);
@@ -716,7 +831,11 @@ mod tests {
         }
         let p = Params::new(20, ParamSet::Pycma);
         assert!(close(p.weights[0], 0.402403));
-        assert!(close(*p.weights.last().unwrap(), -0.415204), "{}", p.weights.last().unwrap());
+        assert!(
+            close(*p.weights.last().unwrap(), -0.415204),
+            "{}",
+            p.weights.last().unwrap()
+        );
     }
 
     #[test]
@@ -727,7 +846,10 @@ mod tests {
             (100, 0.000632603, 0.0644544, 1.06445),
         ] {
             let p = Params::new(n, ParamSet::Tutorial);
-            assert!(close(p.c_mu, c_mu) && close(p.c_sigma, c_sigma) && close(p.d_sigma, d_sigma), "n={n} {p:?}");
+            assert!(
+                close(p.c_mu, c_mu) && close(p.c_sigma, c_sigma) && close(p.d_sigma, d_sigma),
+                "n={n} {p:?}"
+            );
         }
         let p = Params::new(20, ParamSet::Tutorial);
         assert!(close(*p.weights.last().unwrap(), -0.431924));
@@ -750,9 +872,18 @@ mod tests {
         assert!(CmaEs::new(&[], 1.0, o()).is_err());
         assert!(CmaEs::new(&[0.0; 3], 0.0, o()).is_err());
         assert!(CmaEs::new(&[0.0; 3], -1.0, o()).is_err());
-        assert!(CmaEs::new(&[0.0, f64::NAN], 1.0, o()).unwrap_err().to_string().contains("x0[1]"));
-        let inv = CmaOptions { bounds: Some((vec![0.0, 1.0], vec![1.0, 0.0])), ..o() };
-        assert!(CmaEs::new(&[0.5, 0.5], 0.1, inv).unwrap_err().to_string().contains("coordinate 1"));
+        assert!(CmaEs::new(&[0.0, f64::NAN], 1.0, o())
+            .unwrap_err()
+            .to_string()
+            .contains("x0[1]"));
+        let inv = CmaOptions {
+            bounds: Some((vec![0.0, 1.0], vec![1.0, 0.0])),
+            ..o()
+        };
+        assert!(CmaEs::new(&[0.5, 0.5], 0.1, inv)
+            .unwrap_err()
+            .to_string()
+            .contains("coordinate 1"));
     }
 
     #[test]
@@ -765,7 +896,15 @@ mod tests {
         assert!(matches!(e, OptimError::NanFitness { index: 2, .. }), "{e}");
         // still usable: the same candidates are pending
         assert_eq!(es.ask(), xs);
-        let mut es = CmaEs::new(&[1.0; 4], 0.5, CmaOptions { nan_policy: NanPolicy::Worst, ..Default::default() }).unwrap();
+        let mut es = CmaEs::new(
+            &[1.0; 4],
+            0.5,
+            CmaOptions {
+                nan_policy: NanPolicy::Worst,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let _ = es.ask();
         es.tell(&v).unwrap();
         assert_eq!(es.nan_count, 1);
@@ -776,8 +915,14 @@ mod tests {
     fn wrong_number_of_values_is_an_error() {
         let mut es = CmaEs::new(&[1.0; 4], 0.5, CmaOptions::default()).unwrap();
         let xs = es.ask();
-        assert!(matches!(es.tell(&vec![1.0; xs.len() - 1]), Err(OptimError::WrongCount { .. })));
-        assert!(CmaEs::new(&[1.0; 4], 0.5, CmaOptions::default()).unwrap().tell(&[1.0]).is_err());
+        assert!(matches!(
+            es.tell(&vec![1.0; xs.len() - 1]),
+            Err(OptimError::WrongCount { .. })
+        ));
+        assert!(CmaEs::new(&[1.0; 4], 0.5, CmaOptions::default())
+            .unwrap()
+            .tell(&[1.0])
+            .is_err());
     }
 
     #[test]
@@ -786,7 +931,10 @@ mod tests {
         assert_eq!(t.apply(&[0.3, 5.0]), vec![0.3, 5.0]);
         for v in [-100.0, -3.3, -1.05, 1.02, 7.7, 1e6] {
             let y = t.apply(&[v, v]);
-            assert!((-1.0..=1.0).contains(&y[0]) && (0.0..=10.0).contains(&y[1]), "{v} -> {y:?}");
+            assert!(
+                (-1.0..=1.0).contains(&y[0]) && (0.0..=10.0).contains(&y[1]),
+                "{v} -> {y:?}"
+            );
         }
     }
 }

@@ -24,8 +24,14 @@ impl Evaluator {
             .num_threads(threads)
             .thread_name(|i| format!("nao-kick-eval-{i}"))
             .build()
-            .map_err(|e| OptimError::InvalidArgument(format!("cannot start {threads} threads: {e}")))?;
-        Ok(Evaluator { pool, threads, run_seed })
+            .map_err(|e| {
+                OptimError::InvalidArgument(format!("cannot start {threads} threads: {e}"))
+            })?;
+        Ok(Evaluator {
+            pool,
+            threads,
+            run_seed,
+        })
     }
 
     /// Number of threads.

@@ -10,8 +10,8 @@ pub mod io;
 pub mod pi2;
 pub mod pibb;
 pub mod runner;
-mod serde_f64;
 pub mod seed;
+mod serde_f64;
 
 pub use cmaes::{CmaEs, CmaOptions, NanPolicy, ParamSet, Params, StopReason};
 pub use error::{OptimError, Result};

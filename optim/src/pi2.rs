@@ -42,7 +42,13 @@ pub struct Pi2Options {
 
 impl Default for Pi2Options {
     fn default() -> Self {
-        Pi2Options { population: 10, eliteness: 10.0, decay: 1.0, min_std: 0.0, seed: 1 }
+        Pi2Options {
+            population: 10,
+            eliteness: 10.0,
+            decay: 1.0,
+            min_std: 0.0,
+            seed: 1,
+        }
     }
 }
 
@@ -65,16 +71,29 @@ impl Pi2 {
     /// Starts from θ0 (`dims` × `n_basis` values, dimension-major) with exploration `sigma0`.
     pub fn new(theta0: &[f64], dims: usize, sigma0: f64, options: Pi2Options) -> Result<Self> {
         if dims == 0 || theta0.is_empty() || theta0.len() % dims != 0 {
-            return Err(OptimError::InvalidArgument(format!("θ0 has {} values, not a multiple of {dims} dimensions", theta0.len())));
+            return Err(OptimError::InvalidArgument(format!(
+                "θ0 has {} values, not a multiple of {dims} dimensions",
+                theta0.len()
+            )));
         }
         if let Some(i) = theta0.iter().position(|v| !v.is_finite()) {
-            return Err(OptimError::InvalidArgument(format!("θ0[{i}] is {}", theta0[i])));
+            return Err(OptimError::InvalidArgument(format!(
+                "θ0[{i}] is {}",
+                theta0[i]
+            )));
         }
         if !(sigma0.is_finite() && sigma0 > 0.0) {
-            return Err(OptimError::InvalidArgument(format!("sigma0 must be positive, got {sigma0}")));
+            return Err(OptimError::InvalidArgument(format!(
+                "sigma0 must be positive, got {sigma0}"
+            )));
         }
-        if options.population < 2 || !(options.decay > 0.0 && options.decay <= 1.0) || !(options.eliteness > 0.0) {
-            return Err(OptimError::InvalidArgument("need population ≥ 2, decay in (0, 1], eliteness > 0".into()));
+        if options.population < 2
+            || !(options.decay > 0.0 && options.decay <= 1.0)
+            || !(options.eliteness > 0.0)
+        {
+            return Err(OptimError::InvalidArgument(
+                "need population ≥ 2, decay in (0, 1], eliteness > 0".into(),
+            ));
         }
         Ok(Pi2 {
             rng: ChaCha8Rng::seed_from_u64(options.seed),
@@ -105,7 +124,9 @@ impl Pi2 {
             self.pending = Some(eps);
         }
         let eps = self.pending.as_ref().expect("set above");
-        eps.iter().map(|e: &Vec<f64>| self.theta.iter().zip(e).map(|(t, x)| t + x).collect()).collect()
+        eps.iter()
+            .map(|e: &Vec<f64>| self.theta.iter().zip(e).map(|(t, x)| t + x).collect())
+            .collect()
     }
 
     /// Updates from per-step costs (`costs[k][i]`, rollout k, step i; put a terminal cost in the
@@ -118,19 +139,39 @@ impl Pi2 {
             Err(err)
         };
         if costs.len() != k_count {
-            return restore(self, eps, OptimError::WrongCount { expected: k_count, got: costs.len() });
-        }
-        let n = activations.len();
-        if n == 0 || costs.iter().any(|c| c.len() != n) || activations.iter().any(|g| g.len() != self.n_basis) {
             return restore(
                 self,
                 eps,
-                OptimError::InvalidArgument(format!("need {k_count} cost rows of {n} steps and {n} activation rows of {} bases", self.n_basis)),
+                OptimError::WrongCount {
+                    expected: k_count,
+                    got: costs.len(),
+                },
+            );
+        }
+        let n = activations.len();
+        if n == 0
+            || costs.iter().any(|c| c.len() != n)
+            || activations.iter().any(|g| g.len() != self.n_basis)
+        {
+            return restore(
+                self,
+                eps,
+                OptimError::InvalidArgument(format!(
+                    "need {k_count} cost rows of {n} steps and {n} activation rows of {} bases",
+                    self.n_basis
+                )),
             );
         }
         for (k, row) in costs.iter().enumerate() {
             if row.iter().any(|c| c.is_nan()) {
-                return restore(self, eps, OptimError::NanFitness { index: k, generation: self.generation });
+                return restore(
+                    self,
+                    eps,
+                    OptimError::NanFitness {
+                        index: k,
+                        generation: self.generation,
+                    },
+                );
             }
         }
         self.evaluations += k_count;
@@ -163,7 +204,11 @@ impl Pi2 {
                 // Σ_k P_k M_i ε_k = g (gᵀ ε̄_i)/(gᵀg) with ε̄_i = Σ_k P_k ε_k
                 let mut proj = 0.0;
                 for (pk, e) in p.iter().zip(&eps) {
-                    proj += pk * g.iter().zip(&e[block.clone()]).map(|(a, b)| a * b).sum::<f64>();
+                    proj += pk
+                        * g.iter()
+                            .zip(&e[block.clone()])
+                            .map(|(a, b)| a * b)
+                            .sum::<f64>();
                 }
                 proj /= gg;
                 for (j, idx) in block.enumerate() {
@@ -179,7 +224,10 @@ impl Pi2 {
             }
         }
         if self.theta.iter().any(|v| !v.is_finite()) {
-            return Err(OptimError::Numerical(format!("non-finite parameters at generation {}", self.generation)));
+            return Err(OptimError::Numerical(format!(
+                "non-finite parameters at generation {}",
+                self.generation
+            )));
         }
         self.std = (self.std * self.options.decay).max(self.options.min_std);
         self.generation += 1;
@@ -216,12 +264,30 @@ mod tests {
     fn with_one_hot_bases_and_a_terminal_cost_pi2_equals_the_pibb_mean_update() {
         // 2 dims × 4 bases; 8 steps, each activating one basis fully
         let theta0: Vec<f64> = (0..8).map(|i| i as f64 * 0.1).collect();
-        let mut pi2 = Pi2::new(&theta0, 2, 0.3, Pi2Options { population: 6, ..Default::default() }).unwrap();
+        let mut pi2 = Pi2::new(
+            &theta0,
+            2,
+            0.3,
+            Pi2Options {
+                population: 6,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let samples = pi2.ask();
         let cost = |x: &[f64]| x.iter().map(|v| (v - 1.0).powi(2)).sum::<f64>();
         let n = 8;
-        let activations: Vec<Vec<f64>> = (0..n).map(|i| (0..4).map(|j| if j == i / 2 { 1.0 } else { 0.0 }).collect()).collect();
-        let costs: Vec<Vec<f64>> = samples.iter().map(|x| (0..n).map(|i| if i == n - 1 { cost(x) } else { 0.0 }).collect()).collect();
+        let activations: Vec<Vec<f64>> = (0..n)
+            .map(|i| (0..4).map(|j| if j == i / 2 { 1.0 } else { 0.0 }).collect())
+            .collect();
+        let costs: Vec<Vec<f64>> = samples
+            .iter()
+            .map(|x| {
+                (0..n)
+                    .map(|i| if i == n - 1 { cost(x) } else { 0.0 })
+                    .collect()
+            })
+            .collect();
         pi2.tell(&costs, &activations).unwrap();
         let j: Vec<f64> = samples.iter().map(|x| cost(x)).collect();
         let w = cost_weights(&j, 10.0);
@@ -230,7 +296,16 @@ mod tests {
             assert!((t - expected).abs() < 1e-12, "{d}: {t} vs {expected}");
         }
         // and PI^BB's update on the same samples gives the same mean
-        let mut pibb = Pibb::new(&theta0, 0.3, PibbOptions { population: 6, covariance: CovarianceUpdate::Fixed, ..Default::default() }).unwrap();
+        let mut pibb = Pibb::new(
+            &theta0,
+            0.3,
+            PibbOptions {
+                population: 6,
+                covariance: CovarianceUpdate::Fixed,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         pibb.update_distribution(&samples, &j).unwrap();
         for (a, b) in pibb.mean().iter().zip(pi2.mean()) {
             assert!((a - b).abs() < 1e-12);
@@ -244,13 +319,25 @@ mod tests {
         let activations: Vec<Vec<f64>> = (0..n)
             .map(|i| {
                 let s = i as f64 / (n - 1) as f64;
-                let g: Vec<f64> = (0..n_basis).map(|j| (-30.0 * (s - j as f64 / (n_basis - 1) as f64).powi(2)).exp()).collect();
+                let g: Vec<f64> = (0..n_basis)
+                    .map(|j| (-30.0 * (s - j as f64 / (n_basis - 1) as f64).powi(2)).exp())
+                    .collect();
                 let sum: f64 = g.iter().sum();
                 g.into_iter().map(|x| x / sum).collect()
             })
             .collect();
         let target: Vec<f64> = (0..n_basis).map(|j| (j as f64).sin()).collect();
-        let mut pi2 = Pi2::new(&vec![0.0; n_basis], 1, 0.5, Pi2Options { population: 10, decay: 0.97, ..Default::default() }).unwrap();
+        let mut pi2 = Pi2::new(
+            &vec![0.0; n_basis],
+            1,
+            0.5,
+            Pi2Options {
+                population: 10,
+                decay: 0.97,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let cost_of = |x: &[f64]| -> Vec<f64> {
             // per-step cost: squared error of the trajectory value g_i·x against g_i·target
             activations

@@ -71,12 +71,19 @@ impl Default for PibbOptions {
 
 /// Probability weights of PI^BB: exp(−h (J − min)/(max − min)), normalised; uniform if all equal.
 pub fn cost_weights(costs: &[f64], h: f64) -> Vec<f64> {
-    let (lo, hi) = costs.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| (a.min(*c), b.max(*c)));
+    let (lo, hi) = costs
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| {
+            (a.min(*c), b.max(*c))
+        });
     let n = costs.len() as f64;
     if !(hi > lo) {
         return vec![1.0 / n; costs.len()];
     }
-    let w: Vec<f64> = costs.iter().map(|c| (-h * (c - lo) / (hi - lo)).exp()).collect();
+    let w: Vec<f64> = costs
+        .iter()
+        .map(|c| (-h * (c - lo) / (hi - lo)).exp())
+        .collect();
     let s: f64 = w.iter().sum();
     w.into_iter().map(|x| x / s).collect()
 }
@@ -100,34 +107,56 @@ pub struct Pibb {
 impl Pibb {
     /// Starts at `x0` with isotropic exploration `sigma0` (standard deviation).
     pub fn new(x0: &[f64], sigma0: f64, options: PibbOptions) -> Result<Self> {
-        Self::with_covariance(x0, DMatrix::identity(x0.len().max(1), x0.len().max(1)) * (sigma0 * sigma0), options, sigma0)
+        Self::with_covariance(
+            x0,
+            DMatrix::identity(x0.len().max(1), x0.len().max(1)) * (sigma0 * sigma0),
+            options,
+            sigma0,
+        )
     }
 
-    fn with_covariance(x0: &[f64], cov: DMatrix<f64>, options: PibbOptions, sigma0: f64) -> Result<Self> {
+    fn with_covariance(
+        x0: &[f64],
+        cov: DMatrix<f64>,
+        options: PibbOptions,
+        sigma0: f64,
+    ) -> Result<Self> {
         if x0.is_empty() {
-            return Err(OptimError::InvalidArgument("dimension n must be ≥ 1 (x0 is empty)".into()));
+            return Err(OptimError::InvalidArgument(
+                "dimension n must be ≥ 1 (x0 is empty)".into(),
+            ));
         }
         if let Some(i) = x0.iter().position(|v| !v.is_finite()) {
             return Err(OptimError::InvalidArgument(format!("x0[{i}] is {}", x0[i])));
         }
         if !(sigma0.is_finite() && sigma0 > 0.0) {
-            return Err(OptimError::InvalidArgument(format!("sigma0 must be positive and finite, got {sigma0}")));
+            return Err(OptimError::InvalidArgument(format!(
+                "sigma0 must be positive and finite, got {sigma0}"
+            )));
         }
         if options.population < 2 {
             return Err(OptimError::InvalidArgument("population must be ≥ 2".into()));
         }
         if !(options.eliteness.is_finite() && options.eliteness > 0.0) {
-            return Err(OptimError::InvalidArgument("eliteness must be positive".into()));
+            return Err(OptimError::InvalidArgument(
+                "eliteness must be positive".into(),
+            ));
         }
         if !(options.min_std >= 0.0 && options.max_std > options.min_std) {
-            return Err(OptimError::InvalidArgument("need 0 ≤ min_std < max_std".into()));
+            return Err(OptimError::InvalidArgument(
+                "need 0 ≤ min_std < max_std".into(),
+            ));
         }
         match options.covariance {
             CovarianceUpdate::Adapt { learning_rate: a } if !(a > 0.0 && a <= 1.0) => {
-                return Err(OptimError::InvalidArgument(format!("learning_rate must be in (0, 1], got {a}")));
+                return Err(OptimError::InvalidArgument(format!(
+                    "learning_rate must be in (0, 1], got {a}"
+                )));
             }
             CovarianceUpdate::Decay { factor: d } if !(d > 0.0 && d <= 1.0) => {
-                return Err(OptimError::InvalidArgument(format!("decay factor must be in (0, 1], got {d}")));
+                return Err(OptimError::InvalidArgument(format!(
+                    "decay factor must be in (0, 1], got {d}"
+                )));
             }
             _ => {}
         }
@@ -153,7 +182,9 @@ impl Pibb {
                 .clone()
                 .cholesky()
                 .map(|c| c.l())
-                .unwrap_or_else(|| DMatrix::from_diagonal(&self.cov.diagonal().map(|v| v.max(0.0).sqrt())));
+                .unwrap_or_else(|| {
+                    DMatrix::from_diagonal(&self.cov.diagonal().map(|v| v.max(0.0).sqrt()))
+                });
             let xs = (0..self.options.population)
                 .map(|_| {
                     let z = DVector::from_fn(n, |_, _| StandardNormal.sample(&mut self.rng));
@@ -162,7 +193,12 @@ impl Pibb {
                 .collect();
             self.pending = Some(xs);
         }
-        self.pending.as_ref().expect("set above").iter().map(|x| x.iter().copied().collect()).collect()
+        self.pending
+            .as_ref()
+            .expect("set above")
+            .iter()
+            .map(|x| x.iter().copied().collect())
+            .collect()
     }
 
     /// Updates from the costs of the last `ask` (NaN is an error).
@@ -180,27 +216,45 @@ impl Pibb {
     pub fn update_distribution(&mut self, samples: &[Vec<f64>], costs: &[f64]) -> Result<()> {
         self.check_costs(samples.len(), costs)?;
         let n = self.mean.len();
-        if let Some(i) = samples.iter().position(|x| x.len() != n || x.iter().any(|v| !v.is_finite())) {
-            return Err(OptimError::InvalidArgument(format!("sample {i} must have {n} finite values")));
+        if let Some(i) = samples
+            .iter()
+            .position(|x| x.len() != n || x.iter().any(|v| !v.is_finite()))
+        {
+            return Err(OptimError::InvalidArgument(format!(
+                "sample {i} must have {n} finite values"
+            )));
         }
-        let xs: Vec<DVector<f64>> = samples.iter().map(|x| DVector::from_column_slice(x)).collect();
+        let xs: Vec<DVector<f64>> = samples
+            .iter()
+            .map(|x| DVector::from_column_slice(x))
+            .collect();
         self.pending = None;
         self.update(&xs, costs)
     }
 
     fn check_costs(&self, expected: usize, costs: &[f64]) -> Result<()> {
         if costs.len() != expected {
-            return Err(OptimError::WrongCount { expected, got: costs.len() });
+            return Err(OptimError::WrongCount {
+                expected,
+                got: costs.len(),
+            });
         }
         if let Some(i) = costs.iter().position(|c| c.is_nan()) {
-            return Err(OptimError::NanFitness { index: i, generation: self.generation });
+            return Err(OptimError::NanFitness {
+                index: i,
+                generation: self.generation,
+            });
         }
         Ok(())
     }
 
     fn update(&mut self, xs: &[DVector<f64>], costs: &[f64]) -> Result<()> {
         self.evaluations += costs.len();
-        let (ibest, fbest) = costs.iter().enumerate().fold((0, f64::INFINITY), |b, (i, c)| if *c < b.1 { (i, *c) } else { b });
+        let (ibest, fbest) =
+            costs.iter().enumerate().fold(
+                (0, f64::INFINITY),
+                |b, (i, c)| if *c < b.1 { (i, *c) } else { b },
+            );
         if fbest < self.best_f {
             self.best_f = fbest;
             self.best_x = xs[ibest].iter().copied().collect();
@@ -226,7 +280,10 @@ impl Pibb {
         self.clip_diagonal();
         self.mean = mean;
         if self.cov.iter().any(|v| !v.is_finite()) || self.mean.iter().any(|v| !v.is_finite()) {
-            return Err(OptimError::Numerical(format!("non-finite state at generation {}", self.generation)));
+            return Err(OptimError::Numerical(format!(
+                "non-finite state at generation {}",
+                self.generation
+            )));
         }
         self.generation += 1;
         Ok(())
@@ -294,7 +351,15 @@ mod tests {
 
     #[test]
     fn covariance_adapts_about_the_old_mean() {
-        let mut p = Pibb::new(&[0.0, 0.0], 1.0, PibbOptions { population: 3, ..Default::default() }).unwrap();
+        let mut p = Pibb::new(
+            &[0.0, 0.0],
+            1.0,
+            PibbOptions {
+                population: 3,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let xs = p.ask();
         p.tell(&[0.0, 1.0, 2.0]).unwrap();
         let w = cost_weights(&[0.0, 1.0, 2.0], 10.0);

@@ -129,7 +129,10 @@ pub struct CsvLog {
 impl CsvLog {
     /// A log at `path`, continuing `history` (empty for a fresh run).
     pub fn new(path: &Path, history: &[GenerationRecord]) -> Self {
-        let mut log = CsvLog { path: path.to_path_buf(), text: "generation,evaluations,best,mean,best_so_far,sigma\n".into() };
+        let mut log = CsvLog {
+            path: path.to_path_buf(),
+            text: "generation,evaluations,best,mean,best_so_far,sigma\n".into(),
+        };
         for r in history {
             log.push(r);
         }
@@ -138,7 +141,11 @@ impl CsvLog {
 
     fn push(&mut self, r: &GenerationRecord) {
         use std::fmt::Write;
-        let _ = writeln!(self.text, "{},{},{},{},{},{}", r.generation, r.evaluations, r.best, r.mean, r.best_so_far, r.sigma);
+        let _ = writeln!(
+            self.text,
+            "{},{},{},{},{},{}",
+            r.generation, r.evaluations, r.best, r.mean, r.best_so_far, r.sigma
+        );
     }
 }
 
@@ -165,16 +172,26 @@ pub struct Checkpoint<O: AskTell> {
 impl<O: AskTell> Checkpoint<O> {
     /// Writes the checkpoint atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let text = serde_json::to_string(self)
-            .map_err(|e| OptimError::Checkpoint { path: path.display().to_string(), message: e.to_string() })?;
-        write_atomic(path, text.as_bytes()).map_err(|e| OptimError::Checkpoint { path: path.display().to_string(), message: e.to_string() })
+        let text = serde_json::to_string(self).map_err(|e| OptimError::Checkpoint {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        write_atomic(path, text.as_bytes()).map_err(|e| OptimError::Checkpoint {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })
     }
 
     /// Reads a checkpoint.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| OptimError::Checkpoint { path: path.display().to_string(), message: e.to_string() })?;
-        serde_json::from_str(&text).map_err(|e| OptimError::Checkpoint { path: path.display().to_string(), message: format!("not a valid checkpoint: {e}") })
+        let text = std::fs::read_to_string(path).map_err(|e| OptimError::Checkpoint {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        serde_json::from_str(&text).map_err(|e| OptimError::Checkpoint {
+            path: path.display().to_string(),
+            message: format!("not a valid checkpoint: {e}"),
+        })
     }
 }
 
@@ -248,15 +265,29 @@ pub fn run<O: AskTell>(
         }
         if let Some(path) = checkpoint {
             // the state is cloned through serde so that the checkpoint holds exactly what resumes
-            let ck = CheckpointRef { optimizer: &*opt, history, run_seed: eval.run_seed() };
-            let text = serde_json::to_string(&ck)
-                .map_err(|e| OptimError::Checkpoint { path: path.display().to_string(), message: e.to_string() })?;
-            write_atomic(path, text.as_bytes())
-                .map_err(|e| OptimError::Checkpoint { path: path.display().to_string(), message: e.to_string() })?;
+            let ck = CheckpointRef {
+                optimizer: &*opt,
+                history,
+                run_seed: eval.run_seed(),
+            };
+            let text = serde_json::to_string(&ck).map_err(|e| OptimError::Checkpoint {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })?;
+            write_atomic(path, text.as_bytes()).map_err(|e| OptimError::Checkpoint {
+                path: path.display().to_string(),
+                message: e.to_string(),
+            })?;
         }
     };
     let (best_x, best_f) = opt.best();
-    Ok(RunOutcome { best_x, best_f, evaluations: opt.evaluations(), generations: opt.generation(), stop })
+    Ok(RunOutcome {
+        best_x,
+        best_f,
+        evaluations: opt.evaluations(),
+        generations: opt.generation(),
+        stop,
+    })
 }
 
 #[derive(Serialize)]

@@ -31,7 +31,9 @@ pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
             "inf" => Ok(f64::INFINITY),
             "-inf" => Ok(f64::NEG_INFINITY),
             "nan" => Ok(f64::NAN),
-            other => Err(serde::de::Error::custom(format!("expected a number, \"inf\", \"-inf\" or \"nan\", got \"{other}\""))),
+            other => Err(serde::de::Error::custom(format!(
+                "expected a number, \"inf\", \"-inf\" or \"nan\", got \"{other}\""
+            ))),
         },
     }
 }

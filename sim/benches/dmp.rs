@@ -5,11 +5,18 @@ use nao_kick_sim::motion::{Dmp, DmpSettings, Integrator};
 use std::hint::black_box;
 
 fn benches(c: &mut Criterion) {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/reference/kicks/judy_kick_demo_2015.csv");
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/reference/kicks/judy_kick_demo_2015.csv");
     let demo = read_demo_csv(&path).expect("shared/reference/kicks beside the project");
     for (name, settings) in [
         ("euler x4 (B-Human)", DmpSettings::bhuman_2015()),
-        ("rk4 x4 (default)", DmpSettings { final_phase: 0.1, ..DmpSettings::default() }),
+        (
+            "rk4 x4 (default)",
+            DmpSettings {
+                final_phase: 0.1,
+                ..DmpSettings::default()
+            },
+        ),
     ] {
         let dmp = Dmp::imitate(&demo, &settings).unwrap();
         c.bench_function(&format!("dmp 3-D step, {name}"), |b| {
@@ -24,7 +31,10 @@ fn benches(c: &mut Criterion) {
         b.iter(|| Dmp::imitate(black_box(&demo), &DmpSettings::bhuman_2015()).unwrap())
     });
     c.bench_function("dmp imitation, ridge, 97 samples x 3 dims", |b| {
-        let s = DmpSettings { integrator: Integrator::Rk4, ..DmpSettings::default() };
+        let s = DmpSettings {
+            integrator: Integrator::Rk4,
+            ..DmpSettings::default()
+        };
         b.iter(|| Dmp::imitate(black_box(&demo), &s).unwrap())
     });
 }

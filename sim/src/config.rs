@@ -186,7 +186,9 @@ pub struct ConfigSource {
 impl ConfigSource {
     /// The name to use in messages.
     pub fn name(&self) -> String {
-        self.path.as_ref().map_or_else(|| EMBEDDED_NAME.to_string(), |p| p.display().to_string())
+        self.path
+            .as_ref()
+            .map_or_else(|| EMBEDDED_NAME.to_string(), |p| p.display().to_string())
     }
 }
 
@@ -205,8 +207,10 @@ impl WorldConfig {
 
     /// Parses and validates a config from TOML text.
     pub fn from_toml_str(text: &str, source: ConfigSource) -> Result<Self> {
-        let mut cfg: WorldConfig = toml::from_str(text)
-            .map_err(|e| SimError::ConfigParse { file: source.name(), message: e.to_string() })?;
+        let mut cfg: WorldConfig = toml::from_str(text).map_err(|e| SimError::ConfigParse {
+            file: source.name(),
+            message: e.to_string(),
+        })?;
         cfg.source = source;
         cfg.validate()?;
         Ok(cfg)
@@ -214,22 +218,35 @@ impl WorldConfig {
 
     /// Reads and validates a config file.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
-        Self::from_toml_str(&text, ConfigSource { path: Some(path.to_path_buf()) })
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(
+            &text,
+            ConfigSource {
+                path: Some(path.to_path_buf()),
+            },
+        )
     }
 
     /// The text of the robot URDF and the name to report it by.
     pub fn urdf_text(&self) -> Result<(String, String)> {
         if self.robot.urdf == "embedded" {
-            return Ok((DEFAULT_URDF.to_string(), "<embedded configs/robot/nao_v5.urdf>".into()));
+            return Ok((
+                DEFAULT_URDF.to_string(),
+                "<embedded configs/robot/nao_v5.urdf>".into(),
+            ));
         }
         let base = match &self.source.path {
             Some(p) => p.parent().map(Path::to_path_buf).unwrap_or_default(),
             // The embedded config's relative paths point into the shipped configs/ folder.
             None => {
                 if self.robot.urdf == "robot/nao_v5.urdf" {
-                    return Ok((DEFAULT_URDF.to_string(), "<embedded configs/robot/nao_v5.urdf>".into()));
+                    return Ok((
+                        DEFAULT_URDF.to_string(),
+                        "<embedded configs/robot/nao_v5.urdf>".into(),
+                    ));
                 }
                 PathBuf::from(".")
             }
@@ -252,16 +269,23 @@ impl WorldConfig {
 
     /// The servo gains of one joint.
     pub fn gains_for(&self, joint: Joint) -> &ServoGains {
-        self.servo.joints.get(joint.name()).unwrap_or(if joint.is_leg() {
-            &self.servo.leg
-        } else {
-            &self.servo.upper
-        })
+        self.servo
+            .joints
+            .get(joint.name())
+            .unwrap_or(if joint.is_leg() {
+                &self.servo.leg
+            } else {
+                &self.servo.upper
+            })
     }
 
     /// Stand pose angle of a joint, rad.
     pub fn stand_angle(&self, joint: Joint) -> f64 {
-        self.robot.stand_pose_rad.get(joint.name()).copied().unwrap_or(0.0)
+        self.robot
+            .stand_pose_rad
+            .get(joint.name())
+            .copied()
+            .unwrap_or(0.0)
     }
 
     /// Number of physics steps per control cycle.
@@ -279,7 +303,10 @@ impl WorldConfig {
         };
         let positive = |field: &str, v: f64| -> Result<()> {
             if !v.is_finite() || v <= 0.0 {
-                return Err(bad(field, format!("must be a positive finite number, got {v}")));
+                return Err(bad(
+                    field,
+                    format!("must be a positive finite number, got {v}"),
+                ));
             }
             Ok(())
         };
@@ -296,10 +323,19 @@ impl WorldConfig {
         nonneg("physics.armature_kg_m2", p.armature_kg_m2)?;
         let ratio = p.control_dt_s / p.dt_s;
         if (ratio - ratio.round()).abs() > 1e-9 || ratio.round() < 1.0 {
-            return Err(bad("physics.dt_s", format!("{} s does not divide the control cycle {} s", p.dt_s, p.control_dt_s)));
+            return Err(bad(
+                "physics.dt_s",
+                format!(
+                    "{} s does not divide the control cycle {} s",
+                    p.dt_s, p.control_dt_s
+                ),
+            ));
         }
         if p.substeps == 0 || p.substeps > 64 {
-            return Err(bad("physics.substeps", format!("must be 1..=64, got {}", p.substeps)));
+            return Err(bad(
+                "physics.substeps",
+                format!("must be 1..=64, got {}", p.substeps),
+            ));
         }
         let r = &self.robot;
         positive("robot.fall_tilt_deg", r.fall_tilt_deg)?;
@@ -308,16 +344,25 @@ impl WorldConfig {
         nonneg("robot.start_clearance_m", r.start_clearance_m)?;
         for (name, v) in &r.stand_pose_rad {
             if Joint::from_name(name).is_none() {
-                return Err(bad(&format!("robot.stand_pose_rad.{name}"), "unknown joint".into()));
+                return Err(bad(
+                    &format!("robot.stand_pose_rad.{name}"),
+                    "unknown joint".into(),
+                ));
             }
             if !v.is_finite() {
-                return Err(bad(&format!("robot.stand_pose_rad.{name}"), format!("must be finite, got {v}")));
+                return Err(bad(
+                    &format!("robot.stand_pose_rad.{name}"),
+                    format!("must be finite, got {v}"),
+                ));
             }
         }
         let check_gains = |field: &str, g: &ServoGains| -> Result<()> {
             positive(&format!("{field}.kp_nm_per_rad"), g.kp_nm_per_rad)?;
             nonneg(&format!("{field}.kd_nms_per_rad"), g.kd_nms_per_rad)?;
-            positive(&format!("{field}.torque_limit_factor"), g.torque_limit_factor)
+            positive(
+                &format!("{field}.torque_limit_factor"),
+                g.torque_limit_factor,
+            )
         };
         check_gains("servo.leg", &self.servo.leg)?;
         check_gains("servo.upper", &self.servo.upper)?;
@@ -333,9 +378,13 @@ impl WorldConfig {
             .map_err(|(f, reason)| bad(&format!("actuator.default.{f}"), reason))?;
         for (name, set) in &self.actuator.joints {
             if Joint::from_name(name).is_none() {
-                return Err(bad(&format!("actuator.joints.{name}"), "unknown joint".into()));
+                return Err(bad(
+                    &format!("actuator.joints.{name}"),
+                    "unknown joint".into(),
+                ));
             }
-            set.validate().map_err(|(f, reason)| bad(&format!("actuator.joints.{name}.{f}"), reason))?;
+            set.validate()
+                .map_err(|(f, reason)| bad(&format!("actuator.joints.{name}.{f}"), reason))?;
         }
         nonneg("imu.gyro_noise_rad_s", self.imu.gyro_noise_rad_s)?;
         nonneg("imu.accel_noise_m_s2", self.imu.accel_noise_m_s2)?;
@@ -374,7 +423,9 @@ mod tests {
     #[test]
     fn unknown_field_is_named() {
         let text = DEFAULT_WORLD_TOML.replace("[physics]", "[physics]\nbogus_knob = 3");
-        let err = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap_err().to_string();
+        let err = WorldConfig::from_toml_str(&text, ConfigSource::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("bogus_knob"), "{err}");
         assert!(err.contains("embedded"), "{err}");
     }
@@ -382,19 +433,33 @@ mod tests {
     #[test]
     fn nan_gain_and_negative_delay_are_named() {
         let text = DEFAULT_WORLD_TOML.replacen("kp_nm_per_rad = 80.0", "kp_nm_per_rad = nan", 1);
-        let err = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap_err().to_string();
+        let err = WorldConfig::from_toml_str(&text, ConfigSource::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("servo.leg.kp_nm_per_rad"), "{err}");
         let text = DEFAULT_WORLD_TOML.replacen("delay_s = 0.03", "delay_s = -0.01", 1);
-        let err = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap_err().to_string();
+        let err = WorldConfig::from_toml_str(&text, ConfigSource::default())
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("actuator.default.delay.delay_s"), "{err}");
     }
 
     #[test]
     fn per_joint_effects_merge_over_default() {
-        let text = DEFAULT_WORLD_TOML.replacen("\n[actuator.joints.LKneePitch]\n", "\n[actuator.joints.LKneePitch]\ndelay = { delay_s = 0.04 }\n", 1);
+        let text = DEFAULT_WORLD_TOML.replacen(
+            "\n[actuator.joints.LKneePitch]\n",
+            "\n[actuator.joints.LKneePitch]\ndelay = { delay_s = 0.04 }\n",
+            1,
+        );
         let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
-        assert_eq!(cfg.effects_for(Joint::LKneePitch).delay.unwrap().delay_s, 0.04);
-        assert_eq!(cfg.effects_for(Joint::RKneePitch).delay.unwrap().delay_s, 0.03);
+        assert_eq!(
+            cfg.effects_for(Joint::LKneePitch).delay.unwrap().delay_s,
+            0.04
+        );
+        assert_eq!(
+            cfg.effects_for(Joint::RKneePitch).delay.unwrap().delay_s,
+            0.03
+        );
         assert!(cfg.effects_for(Joint::LKneePitch).quantisation.is_some());
     }
 }

@@ -18,7 +18,10 @@
 //! tick at which a command is sent to the first tick whose reading can differ. Even with no
 //! transport delay, a reading shows a command one control cycle later (the physics between two
 //! ticks moves the joint), so the transport delay inside the path is `delay_s − control_dt`
-//! (never negative), rounded to physics steps.
+//! (never negative), rounded to physics steps. Part of the dead time can sit on the sensor side
+//! (`sensor_s`: a reading reports the angle that many seconds old, in whole control cycles); the
+//! transport delay is then `delay_s − control_dt − sensor_s`, so the observed dead time stays
+//! `delay_s` while the joint really moves `sensor_s` before the reading shows it.
 
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -36,6 +39,14 @@ pub struct Delay {
     pub enabled: bool,
     /// Dead time from command to the first reading that shows it, s.
     pub delay_s: f64,
+    /// The share of that dead time on the sensor side (readings are this old), s; whole control
+    /// cycles. 0 when absent.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub sensor_s: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// Rate limit of the motor, possibly different per direction.
@@ -154,12 +165,24 @@ impl EffectSet {
     pub fn merged_with(&self, over: &EffectSet) -> EffectSet {
         EffectSet {
             delay: over.delay.clone().or_else(|| self.delay.clone()),
-            velocity_limit: over.velocity_limit.clone().or_else(|| self.velocity_limit.clone()),
+            velocity_limit: over
+                .velocity_limit
+                .clone()
+                .or_else(|| self.velocity_limit.clone()),
             backlash: over.backlash.clone().or_else(|| self.backlash.clone()),
-            coulomb_friction: over.coulomb_friction.clone().or_else(|| self.coulomb_friction.clone()),
-            sensor_offset: over.sensor_offset.clone().or_else(|| self.sensor_offset.clone()),
+            coulomb_friction: over
+                .coulomb_friction
+                .clone()
+                .or_else(|| self.coulomb_friction.clone()),
+            sensor_offset: over
+                .sensor_offset
+                .clone()
+                .or_else(|| self.sensor_offset.clone()),
             gain: over.gain.clone().or_else(|| self.gain.clone()),
-            quantisation: over.quantisation.clone().or_else(|| self.quantisation.clone()),
+            quantisation: over
+                .quantisation
+                .clone()
+                .or_else(|| self.quantisation.clone()),
             noise: over.noise.clone().or_else(|| self.noise.clone()),
         }
     }
@@ -177,8 +200,21 @@ impl EffectSet {
         }
         if let Some(d) = &self.delay {
             finite_nonneg("delay.delay_s", d.delay_s)?;
+            finite_nonneg("delay.sensor_s", d.sensor_s)?;
+            if d.sensor_s > d.delay_s {
+                return Err((
+                    "delay.sensor_s".into(),
+                    format!(
+                        "{} s is more than the dead time delay_s = {} s",
+                        d.sensor_s, d.delay_s
+                    ),
+                ));
+            }
             if d.delay_s > 1.0 {
-                return Err(("delay.delay_s".into(), format!("{} s is not a motor dead time", d.delay_s)));
+                return Err((
+                    "delay.delay_s".into(),
+                    format!("{} s is not a motor dead time", d.delay_s),
+                ));
             }
         }
         if let Some(v) = &self.velocity_limit {
@@ -201,7 +237,10 @@ impl EffectSet {
         }
         if let Some(g) = &self.gain {
             if !g.k.is_finite() || g.k <= 0.0 {
-                return Err(("gain.k".into(), format!("must be a positive number, got {}", g.k)));
+                return Err((
+                    "gain.k".into(),
+                    format!("must be a positive number, got {}", g.k),
+                ));
             }
         }
         if let Some(q) = &self.quantisation {
@@ -219,6 +258,7 @@ impl EffectSet {
 pub struct JointActuator {
     gain: f64,
     delay_steps: usize,
+    sensor_cycles: usize,
     v_pos: f64,
     v_neg: f64,
     half_play: f64,
@@ -229,6 +269,7 @@ pub struct JointActuator {
     pub friction_torque: f64,
     // state
     pending: VecDeque<(u64, f64)>,
+    history: VecDeque<f64>,
     delayed: f64,
     motor: f64,
     output: f64,
@@ -238,28 +279,57 @@ impl JointActuator {
     /// Builds the path. `dt` is the physics step and `control_dt` the controller cycle.
     pub fn new(effects: &EffectSet, dt: f64, control_dt: f64) -> Self {
         let on = |e: bool| e;
-        let delay_s = effects.delay.as_ref().filter(|d| on(d.enabled)).map_or(0.0, |d| d.delay_s);
-        let transport = (delay_s - control_dt).max(0.0);
+        let (delay_s, sensor_s) = effects
+            .delay
+            .as_ref()
+            .filter(|d| on(d.enabled))
+            .map_or((0.0, 0.0), |d| (d.delay_s, d.sensor_s));
+        let sensor_cycles = (sensor_s / control_dt).round() as usize;
+        let transport = (delay_s - control_dt - sensor_cycles as f64 * control_dt).max(0.0);
         let (v_pos, v_neg) = effects
             .velocity_limit
             .as_ref()
             .filter(|v| v.enabled)
-            .map_or((f64::INFINITY, f64::INFINITY), |v| (v.v_pos_rad_s, v.v_neg_rad_s));
+            .map_or((f64::INFINITY, f64::INFINITY), |v| {
+                (v.v_pos_rad_s, v.v_neg_rad_s)
+            });
         JointActuator {
-            gain: effects.gain.as_ref().filter(|g| g.enabled).map_or(1.0, |g| g.k),
+            gain: effects
+                .gain
+                .as_ref()
+                .filter(|g| g.enabled)
+                .map_or(1.0, |g| g.k),
             delay_steps: (transport / dt).round() as usize,
+            sensor_cycles,
             v_pos,
             v_neg,
-            half_play: effects.backlash.as_ref().filter(|b| b.enabled).map_or(0.0, |b| 0.5 * b.width_rad),
-            offset: effects.sensor_offset.as_ref().filter(|o| o.enabled).map_or(0.0, |o| o.offset_rad),
-            noise_std: effects.noise.as_ref().filter(|n| n.enabled).map_or(0.0, |n| n.std_rad),
-            quantum: effects.quantisation.as_ref().filter(|q| q.enabled).map_or(0.0, |q| q.step_rad),
+            half_play: effects
+                .backlash
+                .as_ref()
+                .filter(|b| b.enabled)
+                .map_or(0.0, |b| 0.5 * b.width_rad),
+            offset: effects
+                .sensor_offset
+                .as_ref()
+                .filter(|o| o.enabled)
+                .map_or(0.0, |o| o.offset_rad),
+            noise_std: effects
+                .noise
+                .as_ref()
+                .filter(|n| n.enabled)
+                .map_or(0.0, |n| n.std_rad),
+            quantum: effects
+                .quantisation
+                .as_ref()
+                .filter(|q| q.enabled)
+                .map_or(0.0, |q| q.step_rad),
             friction_torque: effects
                 .coulomb_friction
                 .as_ref()
                 .filter(|c| c.enabled)
                 .map_or(0.0, |c| c.torque_nm),
             pending: VecDeque::with_capacity(16),
+            history: VecDeque::with_capacity(sensor_cycles + 1),
             delayed: 0.0,
             motor: 0.0,
             output: 0.0,
@@ -269,6 +339,9 @@ impl JointActuator {
     /// Puts the whole path at rest at angle `q` (no pending commands).
     pub fn reset(&mut self, q: f64) {
         self.pending.clear();
+        self.history.clear();
+        self.history
+            .extend(std::iter::repeat_n(q, self.sensor_cycles));
         self.delayed = q;
         self.motor = q;
         self.output = q;
@@ -304,7 +377,24 @@ impl JointActuator {
         self.output
     }
 
-    /// The sensor reading for a true angle `q`; `gauss` is a standard normal draw.
+    /// Readings lag the joint by this many control cycles.
+    pub fn sensor_cycles(&self) -> usize {
+        self.sensor_cycles
+    }
+
+    /// One control tick's reading: the true angle `q` enters the sensor lag line and the angle
+    /// `sensor_cycles` ticks old comes out through [`Self::read`].
+    pub fn sample(&mut self, q: f64, gauss: f64) -> f64 {
+        self.history.push_back(q);
+        let old = if self.history.len() > self.sensor_cycles {
+            self.history.pop_front().unwrap_or(q)
+        } else {
+            q
+        };
+        self.read(old, gauss)
+    }
+
+    /// The sensor reading for a true angle `q` (no lag); `gauss` is a standard normal draw.
     pub fn read(&self, q: f64, gauss: f64) -> f64 {
         let mut r = q + self.offset + self.noise_std * gauss;
         if self.quantum > 0.0 {
@@ -324,7 +414,14 @@ mod tests {
     use super::*;
 
     fn set_with(delay: f64) -> EffectSet {
-        EffectSet { delay: Some(Delay { enabled: true, delay_s: delay }), ..Default::default() }
+        EffectSet {
+            delay: Some(Delay {
+                enabled: true,
+                delay_s: delay,
+                sensor_s: 0.0,
+            }),
+            ..Default::default()
+        }
     }
 
     #[test]
@@ -343,7 +440,14 @@ mod tests {
     #[test]
     fn joint_entry_overrides_default_and_can_switch_off() {
         let default = set_with(0.03);
-        let joint = EffectSet { delay: Some(Delay { enabled: false, delay_s: 0.03 }), ..Default::default() };
+        let joint = EffectSet {
+            delay: Some(Delay {
+                enabled: false,
+                delay_s: 0.03,
+                sensor_s: 0.0,
+            }),
+            ..Default::default()
+        };
         let merged = default.merged_with(&joint);
         let a = JointActuator::new(&merged, 0.005, 0.01);
         assert_eq!(a.delay_steps(), 0);
@@ -354,7 +458,11 @@ mod tests {
     #[test]
     fn velocity_limit_is_per_direction() {
         let set = EffectSet {
-            velocity_limit: Some(VelocityLimit { enabled: true, v_pos_rad_s: 2.0, v_neg_rad_s: 1.0 }),
+            velocity_limit: Some(VelocityLimit {
+                enabled: true,
+                v_pos_rad_s: 2.0,
+                v_neg_rad_s: 1.0,
+            }),
             ..Default::default()
         };
         let mut a = JointActuator::new(&set, 0.01, 0.01);
@@ -367,7 +475,13 @@ mod tests {
 
     #[test]
     fn backlash_holds_output_until_play_is_taken_up() {
-        let set = EffectSet { backlash: Some(Backlash { enabled: true, width_rad: 0.1 }), ..Default::default() };
+        let set = EffectSet {
+            backlash: Some(Backlash {
+                enabled: true,
+                width_rad: 0.1,
+            }),
+            ..Default::default()
+        };
         let mut a = JointActuator::new(&set, 0.01, 0.01);
         a.reset(0.0);
         a.command(0, 0.2);
@@ -382,8 +496,14 @@ mod tests {
     #[test]
     fn sensor_path_offsets_and_quantises() {
         let set = EffectSet {
-            sensor_offset: Some(SensorOffset { enabled: true, offset_rad: 0.01 }),
-            quantisation: Some(Quantisation { enabled: true, step_rad: 0.001 }),
+            sensor_offset: Some(SensorOffset {
+                enabled: true,
+                offset_rad: 0.01,
+            }),
+            quantisation: Some(Quantisation {
+                enabled: true,
+                step_rad: 0.001,
+            }),
             ..Default::default()
         };
         let a = JointActuator::new(&set, 0.005, 0.01);
@@ -392,8 +512,18 @@ mod tests {
 
     #[test]
     fn validation_rejects_negative_delay_and_nan_gain() {
-        assert!(set_with(-0.01).validate().unwrap_err().0.contains("delay_s"));
-        let g = EffectSet { gain: Some(Gain { enabled: true, k: f64::NAN }), ..Default::default() };
+        assert!(set_with(-0.01)
+            .validate()
+            .unwrap_err()
+            .0
+            .contains("delay_s"));
+        let g = EffectSet {
+            gain: Some(Gain {
+                enabled: true,
+                k: f64::NAN,
+            }),
+            ..Default::default()
+        };
         assert_eq!(g.validate().unwrap_err().0, "gain.k");
     }
 }

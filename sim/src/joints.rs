@@ -105,7 +105,10 @@ impl Joint {
 
     /// Looks a joint up by its NAO name.
     pub fn from_name(name: &str) -> Option<Joint> {
-        JOINT_NAMES.iter().position(|n| *n == name).map(|i| Joint::ALL[i])
+        JOINT_NAMES
+            .iter()
+            .position(|n| *n == name)
+            .map(|i| Joint::ALL[i])
     }
 
     /// Servo group of the joint.

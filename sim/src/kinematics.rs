@@ -23,8 +23,22 @@ pub enum Side {
 impl Side {
     fn joints(self) -> [Joint; 6] {
         match self {
-            Side::Left => [Joint::LHipYawPitch, Joint::LHipRoll, Joint::LHipPitch, Joint::LKneePitch, Joint::LAnklePitch, Joint::LAnkleRoll],
-            Side::Right => [Joint::RHipYawPitch, Joint::RHipRoll, Joint::RHipPitch, Joint::RKneePitch, Joint::RAnklePitch, Joint::RAnkleRoll],
+            Side::Left => [
+                Joint::LHipYawPitch,
+                Joint::LHipRoll,
+                Joint::LHipPitch,
+                Joint::LKneePitch,
+                Joint::LAnklePitch,
+                Joint::LAnkleRoll,
+            ],
+            Side::Right => [
+                Joint::RHipYawPitch,
+                Joint::RHipRoll,
+                Joint::RHipPitch,
+                Joint::RKneePitch,
+                Joint::RAnklePitch,
+                Joint::RAnkleRoll,
+            ],
         }
     }
 
@@ -67,13 +81,29 @@ impl Kinematics {
         let mut links: Vec<LinkInfo> = Vec::new();
         let mut index = HashMap::new();
         // torso first, then children in an order where parents come first
-        let root = urdf.links.iter().find(|l| l.name == crate::robot::TORSO).ok_or_else(|| SimError::Urdf {
-            file: desc.file.clone(),
-            reason: "no torso".into(),
-        })?;
-        let ine = |l: &rapier3d_urdf::urdf_rs::Link| (l.inertial.mass.value, Vector3::from(l.inertial.origin.xyz.0));
+        let root = urdf
+            .links
+            .iter()
+            .find(|l| l.name == crate::robot::TORSO)
+            .ok_or_else(|| SimError::Urdf {
+                file: desc.file.clone(),
+                reason: "no torso".into(),
+            })?;
+        let ine = |l: &rapier3d_urdf::urdf_rs::Link| {
+            (
+                l.inertial.mass.value,
+                Vector3::from(l.inertial.origin.xyz.0),
+            )
+        };
         let (m, c) = ine(root);
-        links.push(LinkInfo { parent: None, joint: None, origin: Vector3::zeros(), axis: Vector3::x_axis(), mass: m, com: c });
+        links.push(LinkInfo {
+            parent: None,
+            joint: None,
+            origin: Vector3::zeros(),
+            axis: Vector3::x_axis(),
+            mass: m,
+            com: c,
+        });
         index.insert(root.name.clone(), 0);
         let mut added = true;
         while added {
@@ -82,11 +112,17 @@ impl Kinematics {
                 if index.contains_key(&j.child.link) {
                     continue;
                 }
-                let Some(&p) = index.get(&j.parent.link) else { continue };
-                let child = urdf.links.iter().find(|l| l.name == j.child.link).ok_or_else(|| SimError::Urdf {
-                    file: desc.file.clone(),
-                    reason: format!("link `{}` is missing", j.child.link),
-                })?;
+                let Some(&p) = index.get(&j.parent.link) else {
+                    continue;
+                };
+                let child = urdf
+                    .links
+                    .iter()
+                    .find(|l| l.name == j.child.link)
+                    .ok_or_else(|| SimError::Urdf {
+                        file: desc.file.clone(),
+                        reason: format!("link `{}` is missing", j.child.link),
+                    })?;
                 let (m, c) = ine(child);
                 index.insert(child.name.clone(), links.len());
                 links.push(LinkInfo {
@@ -102,15 +138,30 @@ impl Kinematics {
         }
         let mass = links.iter().map(|l| l.mass).sum();
         let spec = |j: Joint| desc.spec(j);
-        let hip_offset = [spec(Joint::LHipYawPitch).origin, spec(Joint::RHipYawPitch).origin];
+        let hip_offset = [
+            spec(Joint::LHipYawPitch).origin,
+            spec(Joint::RHipYawPitch).origin,
+        ];
         let thigh = -spec(Joint::LKneePitch).origin.z;
         let tibia = -spec(Joint::LAnklePitch).origin.z;
-        let yaw_axis = [Unit::new_normalize(spec(Joint::LHipYawPitch).axis), Unit::new_normalize(spec(Joint::RHipYawPitch).axis)];
+        let yaw_axis = [
+            Unit::new_normalize(spec(Joint::LHipYawPitch).axis),
+            Unit::new_normalize(spec(Joint::RHipYawPitch).axis),
+        ];
         let mut limits = [(0.0, 0.0); NUM_JOINTS];
         for j in Joint::ALL {
             limits[j.index()] = (spec(j).lower, spec(j).upper);
         }
-        Ok(Kinematics { links, index, mass, hip_offset, thigh, tibia, yaw_axis, limits })
+        Ok(Kinematics {
+            links,
+            index,
+            mass,
+            hip_offset,
+            thigh,
+            tibia,
+            yaw_axis,
+            limits,
+        })
     }
 
     /// Pose of every link in the torso frame at joint angles `q`.
@@ -122,8 +173,14 @@ impl Kinematics {
                 Some(p) => {
                     let angle = l.joint.map_or(0.0, |j| q[j.index()]);
                     poses[p]
-                        * Isometry3::from_parts(Translation3::from(l.origin), UnitQuaternion::identity())
-                        * Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&l.axis, angle))
+                        * Isometry3::from_parts(
+                            Translation3::from(l.origin),
+                            UnitQuaternion::identity(),
+                        )
+                        * Isometry3::from_parts(
+                            Translation3::identity(),
+                            UnitQuaternion::from_axis_angle(&l.axis, angle),
+                        )
                 }
             };
             poses.push(pose);
@@ -140,7 +197,12 @@ impl Kinematics {
     /// Whole-body centre of mass in the torso frame, m.
     pub fn com(&self, q: &JointArray) -> Vector3<f64> {
         let poses = self.link_poses(q);
-        let sum: Vector3<f64> = self.links.iter().zip(&poses).map(|(l, p)| (p * Point3::from(l.com)).coords * l.mass).sum();
+        let sum: Vector3<f64> = self
+            .links
+            .iter()
+            .zip(&poses)
+            .map(|(l, p)| (p * Point3::from(l.com)).coords * l.mass)
+            .sum();
         sum / self.mass
     }
 
@@ -151,7 +213,8 @@ impl Kinematics {
 
     /// Ankle pose of a leg in the torso frame.
     pub fn ankle_pose(&self, q: &JointArray, side: Side) -> Isometry3<f64> {
-        self.link_pose(q, side.foot_link()).expect("ankle links exist")
+        self.link_pose(q, side.foot_link())
+            .expect("ankle links exist")
     }
 
     /// Thigh and tibia lengths, m.
@@ -163,19 +226,33 @@ impl Kinematics {
     /// given HipYawPitch angle. The position is met exactly; of the orientation, roll and pitch
     /// are met and a yaw that the fixed HipYawPitch cannot give is ignored. Errors when the
     /// target is out of reach or an angle leaves its limits.
-    pub fn leg_ik(&self, side: Side, target: &Isometry3<f64>, hip_yaw_pitch: f64) -> Result<[f64; 6]> {
+    pub fn leg_ik(
+        &self,
+        side: Side,
+        target: &Isometry3<f64>,
+        hip_yaw_pitch: f64,
+    ) -> Result<[f64; 6]> {
         let q = self.solve_leg(side, target, hip_yaw_pitch)?;
         for (j, v) in side.joints().iter().zip(q.iter()) {
             let (lo, hi) = self.limits[j.index()];
             if *v < lo - 1e-9 || *v > hi + 1e-9 {
-                return Err(SimError::InvalidInput(format!("leg IK: {} would be {:.3} rad, outside [{lo:.3}, {hi:.3}]", j.name(), v)));
+                return Err(SimError::InvalidInput(format!(
+                    "leg IK: {} would be {:.3} rad, outside [{lo:.3}, {hi:.3}]",
+                    j.name(),
+                    v
+                )));
             }
         }
         Ok(q)
     }
 
     /// The geometric solution of [`Self::leg_ik`], without the joint-limit check.
-    fn solve_leg(&self, side: Side, target: &Isometry3<f64>, hip_yaw_pitch: f64) -> Result<[f64; 6]> {
+    fn solve_leg(
+        &self,
+        side: Side,
+        target: &Isometry3<f64>,
+        hip_yaw_pitch: f64,
+    ) -> Result<[f64; 6]> {
         let si = if side == Side::Left { 0 } else { 1 };
         if !target.translation.vector.iter().all(|v| v.is_finite()) || !hip_yaw_pitch.is_finite() {
             return Err(SimError::InvalidInput("leg IK: non-finite target".into()));
@@ -196,7 +273,9 @@ impl Kinematics {
             )));
         }
         // knee from the hip–ankle distance: d² = l1² + l2² + 2 l1 l2 cos(knee)
-        let knee = ((d * d - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)).clamp(-1.0, 1.0).acos();
+        let knee = ((d * d - l1 * l1 - l2 * l2) / (2.0 * l1 * l2))
+            .clamp(-1.0, 1.0)
+            .acos();
         // ankle position relative to the hip after roll and pitch: R_x(roll) R_y(pitch) w = p
         let w = Vector3::new(-l2 * knee.sin(), 0.0, -l1 - l2 * knee.cos());
         let roll = p.y.atan2(-p.z);
@@ -204,7 +283,8 @@ impl Kinematics {
         // R_y(pitch) w must be (p.x, 0, −rho): rotate w's (x, z) onto (p.x, −rho)
         let pitch = (-rho).atan2(p.x) - w.z.atan2(w.x);
         let pitch = -pitch; // rotation about +y maps (x, z) by (x c + z s, −x s + z c)
-        let upper = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), roll) * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), pitch);
+        let upper = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), roll)
+            * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), pitch);
         // remaining rotation R_y(knee + ankle_pitch) R_x(ankle_roll) = upperᵀ · target rotation
         let m = (upper.inverse() * t.rotation).to_rotation_matrix();
         let m = m.matrix();
@@ -216,7 +296,12 @@ impl Kinematics {
 
     /// Like [`Self::leg_ik`], but a target out of reach is pulled onto the reachable sphere and
     /// angles past a limit are clipped to it; the flag says whether anything was changed.
-    pub fn leg_ik_clamped(&self, side: Side, target: &Isometry3<f64>, hip_yaw_pitch: f64) -> Result<([f64; 6], bool)> {
+    pub fn leg_ik_clamped(
+        &self,
+        side: Side,
+        target: &Isometry3<f64>,
+        hip_yaw_pitch: f64,
+    ) -> Result<([f64; 6], bool)> {
         let si = if side == Side::Left { 0 } else { 1 };
         let yaw = UnitQuaternion::from_axis_angle(&self.yaw_axis[si], hip_yaw_pitch);
         let hip = Isometry3::from_parts(Translation3::from(self.hip_offset[si]), yaw);
@@ -270,7 +355,10 @@ mod tests {
         assert!((a - Vector3::new(0.0, 0.05, -0.085 - 0.1 - 0.1029)).norm() < 1e-12);
         let c = k.com(&q);
         // FACTS.md: (21.2, 0, −35.6) mm, rounded to 0.1 mm
-        assert!((c.x - 0.0212).abs() < 0.05e-3 && c.y.abs() < 1e-9 && (c.z + 0.0356).abs() < 0.05e-3, "{c:?}");
+        assert!(
+            (c.x - 0.0212).abs() < 0.05e-3 && c.y.abs() < 1e-9 && (c.z + 0.0356).abs() < 0.05e-3,
+            "{c:?}"
+        );
     }
 
     #[test]
@@ -285,7 +373,11 @@ mod tests {
             for side in [Side::Left, Side::Right] {
                 for (i, j) in side.joints().iter().enumerate() {
                     let (lo, hi) = k.limits[j.index()];
-                    q[j.index()] = if i == 0 { hyp } else { rng.random_range(lo + 0.05..hi - 0.05) };
+                    q[j.index()] = if i == 0 {
+                        hyp
+                    } else {
+                        rng.random_range(lo + 0.05..hi - 0.05)
+                    };
                 }
             }
             q[Joint::LKneePitch.index()] = q[Joint::LKneePitch.index()].max(0.05);
@@ -303,14 +395,23 @@ mod tests {
             }
         }
         // issue bound: 1e-6 m
-        assert!(worst < 1e-6, "worst round-trip error {worst} m over {checked} poses");
+        assert!(
+            worst < 1e-6,
+            "worst round-trip error {worst} m over {checked} poses"
+        );
     }
 
     #[test]
     fn unreachable_targets_are_reported() {
         let k = kin();
         let far = Isometry3::translation(0.0, 0.05, -0.5);
-        assert!(k.leg_ik(Side::Left, &far, 0.0).unwrap_err().to_string().contains("reaches"));
-        assert!(k.leg_ik(Side::Left, &Isometry3::translation(f64::NAN, 0.0, 0.0), 0.0).is_err());
+        assert!(k
+            .leg_ik(Side::Left, &far, 0.0)
+            .unwrap_err()
+            .to_string()
+            .contains("reaches"));
+        assert!(k
+            .leg_ik(Side::Left, &Isometry3::translation(f64::NAN, 0.0, 0.0), 0.0)
+            .is_err());
     }
 }

@@ -61,7 +61,10 @@ pub struct RobotDescription {
 }
 
 fn urdf_err(file: &str, reason: impl Into<String>) -> SimError {
-    SimError::Urdf { file: file.to_string(), reason: reason.into() }
+    SimError::Urdf {
+        file: file.to_string(),
+        reason: reason.into(),
+    }
 }
 
 fn rpy_rotation(rpy: &[f64; 3]) -> Rotation3<f64> {
@@ -71,7 +74,8 @@ fn rpy_rotation(rpy: &[f64; 3]) -> Rotation3<f64> {
 impl RobotDescription {
     /// Parses and checks a URDF text; merges arms and head into the torso for the legs model.
     pub fn parse(text: &str, file: &str, cfg: &WorldConfig) -> Result<Self> {
-        let mut urdf = urdf_rs::read_from_string(text).map_err(|e| urdf_err(file, format!("malformed: {e}")))?;
+        let mut urdf = urdf_rs::read_from_string(text)
+            .map_err(|e| urdf_err(file, format!("malformed: {e}")))?;
         let mut joints = Vec::with_capacity(NUM_JOINTS);
         for j in Joint::ALL {
             let uj = urdf
@@ -80,12 +84,19 @@ impl RobotDescription {
                 .find(|u| u.name == j.name())
                 .ok_or_else(|| urdf_err(file, format!("joint `{}` is missing", j.name())))?;
             if !matches!(uj.joint_type, urdf_rs::JointType::Revolute) {
-                return Err(urdf_err(file, format!("joint `{}` must be revolute", j.name())));
+                return Err(urdf_err(
+                    file,
+                    format!("joint `{}` must be revolute", j.name()),
+                ));
             }
             let axis = Vector3::from(uj.axis.xyz.0);
             let l = &uj.limit;
             let vals = [l.lower, l.upper, l.velocity, l.effort, axis.norm()];
-            if vals.iter().any(|v| !v.is_finite()) || l.lower >= l.upper || l.velocity <= 0.0 || l.effort <= 0.0 {
+            if vals.iter().any(|v| !v.is_finite())
+                || l.lower >= l.upper
+                || l.velocity <= 0.0
+                || l.effort <= 0.0
+            {
                 return Err(urdf_err(file, format!("joint `{}`: limits/axis must be finite with lower < upper and positive velocity and effort", j.name())));
             }
             joints.push(JointSpec {
@@ -105,17 +116,23 @@ impl RobotDescription {
         for l in &urdf.links {
             let m = l.inertial.mass.value;
             if !m.is_finite() || m <= 0.0 {
-                return Err(urdf_err(file, format!("link `{}`: mass must be positive, got {m}", l.name)));
+                return Err(urdf_err(
+                    file,
+                    format!("link `{}`: mass must be positive, got {m}", l.name),
+                ));
             }
         }
         for name in [LEFT_FOOT, RIGHT_FOOT] {
-            let has_box = urdf
-                .links
-                .iter()
-                .find(|l| l.name == name)
-                .is_some_and(|l| l.collision.iter().any(|c| matches!(c.geometry, urdf_rs::Geometry::Box { .. })));
+            let has_box = urdf.links.iter().find(|l| l.name == name).is_some_and(|l| {
+                l.collision
+                    .iter()
+                    .any(|c| matches!(c.geometry, urdf_rs::Geometry::Box { .. }))
+            });
             if !has_box {
-                return Err(urdf_err(file, format!("link `{name}` needs a box collision shape (the sole)")));
+                return Err(urdf_err(
+                    file,
+                    format!("link `{name}` needs a box collision shape (the sole)"),
+                ));
             }
         }
         let total_mass = urdf.links.iter().map(|l| l.inertial.mass.value).sum();
@@ -128,7 +145,14 @@ impl RobotDescription {
                 simulated[j.index()] = false;
             }
         }
-        Ok(RobotDescription { urdf, full_urdf, joints, simulated, total_mass, file: file.to_string() })
+        Ok(RobotDescription {
+            urdf,
+            full_urdf,
+            joints,
+            simulated,
+            total_mass,
+            file: file.to_string(),
+        })
     }
 
     /// Facts of one joint.
@@ -138,7 +162,10 @@ impl RobotDescription {
 }
 
 /// Pose of every link of the subtrees under `roots` in the torso frame, at the stand angles.
-fn subtree_poses(urdf: &urdf_rs::Robot, cfg: &WorldConfig) -> HashMap<String, nalgebra::Isometry3<f64>> {
+fn subtree_poses(
+    urdf: &urdf_rs::Robot,
+    cfg: &WorldConfig,
+) -> HashMap<String, nalgebra::Isometry3<f64>> {
     let mut poses = HashMap::new();
     poses.insert(TORSO.to_string(), nalgebra::Isometry3::identity());
     // joints are listed roots first in the project's URDF, but do not rely on it
@@ -149,14 +176,19 @@ fn subtree_poses(urdf: &urdf_rs::Robot, cfg: &WorldConfig) -> HashMap<String, na
             if poses.contains_key(&j.child.link) {
                 continue;
             }
-            let Some(parent) = poses.get(&j.parent.link).copied() else { continue };
+            let Some(parent) = poses.get(&j.parent.link).copied() else {
+                continue;
+            };
             let angle = Joint::from_name(&j.name).map_or(0.0, |jj| cfg.stand_angle(jj));
             let axis = nalgebra::Unit::new_normalize(Vector3::from(j.axis.xyz.0));
             let origin = nalgebra::Isometry3::from_parts(
                 Translation3::from(Vector3::from(j.origin.xyz.0)),
                 UnitQuaternion::from_rotation_matrix(&rpy_rotation(&j.origin.rpy.0)),
             );
-            let rot = nalgebra::Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_axis_angle(&axis, angle));
+            let rot = nalgebra::Isometry3::from_parts(
+                Translation3::identity(),
+                UnitQuaternion::from_axis_angle(&axis, angle),
+            );
             poses.insert(j.child.link.clone(), parent * origin * rot);
             changed = true;
         }
@@ -176,20 +208,35 @@ fn merge_into_torso(urdf: &mut urdf_rs::Robot, upper: &[Joint], cfg: &WorldConfi
         .map(|j| j.child.link.clone())
         .collect();
     while let Some(l) = frontier.pop() {
-        frontier.extend(urdf.joints.iter().filter(|j| j.parent.link == l).map(|j| j.child.link.clone()));
+        frontier.extend(
+            urdf.joints
+                .iter()
+                .filter(|j| j.parent.link == l)
+                .map(|j| j.child.link.clone()),
+        );
         merged.push(l);
     }
     let mut parts: Vec<(f64, Vector3<f64>, Matrix3<f64>)> = Vec::new();
     let mut collisions = Vec::new();
-    for link in urdf.links.iter().filter(|l| l.name == TORSO || merged.contains(&l.name)) {
+    for link in urdf
+        .links
+        .iter()
+        .filter(|l| l.name == TORSO || merged.contains(&l.name))
+    {
         let pose = poses[&link.name];
         let ine = &link.inertial;
         let r_in = rpy_rotation(&ine.origin.rpy.0);
         let i = &ine.inertia;
-        let i_local = Matrix3::new(i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz);
+        let i_local = Matrix3::new(
+            i.ixx, i.ixy, i.ixz, i.ixy, i.iyy, i.iyz, i.ixz, i.iyz, i.izz,
+        );
         let rot = pose.rotation.to_rotation_matrix() * r_in;
         let com = pose * nalgebra::Point3::from(Vector3::from(ine.origin.xyz.0));
-        parts.push((ine.mass.value, com.coords, rot.matrix() * i_local * rot.matrix().transpose()));
+        parts.push((
+            ine.mass.value,
+            com.coords,
+            rot.matrix() * i_local * rot.matrix().transpose(),
+        ));
         if link.name != TORSO {
             for c in &link.collision {
                 let local = nalgebra::Isometry3::from_parts(
@@ -212,7 +259,11 @@ fn merge_into_torso(urdf: &mut urdf_rs::Robot, upper: &[Joint], cfg: &WorldConfi
         let d = c - com;
         inertia += i + (Matrix3::identity() * d.norm_squared() - d * d.transpose()) * *m;
     }
-    let torso = urdf.links.iter_mut().find(|l| l.name == TORSO).expect("checked in parse");
+    let torso = urdf
+        .links
+        .iter_mut()
+        .find(|l| l.name == TORSO)
+        .expect("checked in parse");
     torso.inertial.mass.value = mass;
     torso.inertial.origin.xyz = urdf_rs::Vec3(com.into());
     torso.inertial.origin.rpy = urdf_rs::Vec3([0.0; 3]);
@@ -277,13 +328,20 @@ pub fn insert_robot(
         collider_blueprint: ColliderBuilder::default()
             .density(0.0)
             .friction(cfg.robot.body_friction as Real)
-            .collision_groups(InteractionGroups::new(GROUP_ROBOT, GROUP_GROUND | GROUP_BALL, InteractionTestMode::And)),
+            .collision_groups(InteractionGroups::new(
+                GROUP_ROBOT,
+                GROUP_GROUND | GROUP_BALL,
+                InteractionTestMode::And,
+            )),
         rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
         ..Default::default()
     };
     let loaded = UrdfRobot::from_robot(&desc.urdf, options, std::path::Path::new("."));
-    let link_names: Vec<String> =
-        loaded.links.iter().map(|l| desc.urdf.links[l.urdf_link_index].name.clone()).collect();
+    let link_names: Vec<String> = loaded
+        .links
+        .iter()
+        .map(|l| desc.urdf.links[l.urdf_link_index].name.clone())
+        .collect();
     let handles = loaded.insert_using_multibody_joints(
         bodies,
         colliders,
@@ -310,16 +368,26 @@ pub fn insert_robot(
         if !desc.simulated[j.index()] {
             continue;
         }
-        let child = by_name
-            .get(&desc.spec(j).child)
-            .ok_or_else(|| urdf_err(&desc.file, format!("link `{}` is missing", desc.spec(j).child)))?;
-        let link = multibodies
-            .rigid_body_link(*child)
-            .ok_or_else(|| urdf_err(&desc.file, format!("joint `{}` did not become a multibody joint", j.name())))?;
+        let child = by_name.get(&desc.spec(j).child).ok_or_else(|| {
+            urdf_err(
+                &desc.file,
+                format!("link `{}` is missing", desc.spec(j).child),
+            )
+        })?;
+        let link = multibodies.rigid_body_link(*child).ok_or_else(|| {
+            urdf_err(
+                &desc.file,
+                format!("joint `{}` did not become a multibody joint", j.name()),
+            )
+        })?;
         joint_link[j.index()] = Some(link.id);
     }
-    let foot_l = *by_name.get(LEFT_FOOT).ok_or_else(|| urdf_err(&desc.file, "no l_ankle"))?;
-    let foot_r = *by_name.get(RIGHT_FOOT).ok_or_else(|| urdf_err(&desc.file, "no r_ankle"))?;
+    let foot_l = *by_name
+        .get(LEFT_FOOT)
+        .ok_or_else(|| urdf_err(&desc.file, "no l_ankle"))?;
+    let foot_r = *by_name
+        .get(RIGHT_FOOT)
+        .ok_or_else(|| urdf_err(&desc.file, "no r_ankle"))?;
     let sole_of = |body: RigidBodyHandle| -> Result<ColliderHandle> {
         bodies[body]
             .colliders()
@@ -333,7 +401,9 @@ pub fn insert_robot(
         colliders[s].set_friction(cfg.robot.sole_friction as Real);
     }
 
-    let mb = multibodies.get_multibody_mut(mb_index).expect("just inserted");
+    let mb = multibodies
+        .get_multibody_mut(mb_index)
+        .expect("just inserted");
     let mut joint_dof = [None; NUM_JOINTS];
     for j in Joint::ALL {
         if let Some(id) = joint_link[j.index()] {
@@ -347,7 +417,10 @@ pub fn insert_robot(
         mb.armature_mut()[*dof] = cfg.physics.armature_kg_m2 as Real;
     }
     // one motor drives both HipYawPitch joints
-    if let (Some(l), Some(r)) = (joint_link[Joint::LHipYawPitch.index()], joint_link[Joint::RHipYawPitch.index()]) {
+    if let (Some(l), Some(r)) = (
+        joint_link[Joint::LHipYawPitch.index()],
+        joint_link[Joint::RHipYawPitch.index()],
+    ) {
         mb.add_dof_coupling(MultibodyDofCoupling {
             link1: l,
             dof1: 0,
@@ -361,7 +434,9 @@ pub fn insert_robot(
     }
     // servos
     for j in Joint::ALL {
-        let Some(id) = joint_link[j.index()] else { continue };
+        let Some(id) = joint_link[j.index()] else {
+            continue;
+        };
         let link = mb.link_mut(id).expect("link id");
         if j == Joint::RHipYawPitch {
             continue; // driven through the coupling
@@ -371,7 +446,12 @@ pub fn insert_robot(
         link.joint
             .data
             .set_motor_model(JointAxis::AngX, MotorModel::ForceBased)
-            .set_motor_position(JointAxis::AngX, cfg.stand_angle(j) as Real, g.kp_nm_per_rad as Real, g.kd_nms_per_rad as Real)
+            .set_motor_position(
+                JointAxis::AngX,
+                cfg.stand_angle(j) as Real,
+                g.kp_nm_per_rad as Real,
+                g.kd_nms_per_rad as Real,
+            )
             .set_motor_max_force(JointAxis::AngX, limit as Real);
     }
     let robot = RobotHandles {
@@ -390,7 +470,14 @@ pub fn insert_robot(
     for j in Joint::ALL {
         stand[j.index()] = cfg.stand_angle(j);
     }
-    place_robot(&robot, &stand, cfg.robot.start_clearance_m, bodies, colliders, multibodies);
+    place_robot(
+        &robot,
+        &stand,
+        cfg.robot.start_clearance_m,
+        bodies,
+        colliders,
+        multibodies,
+    );
     Ok(robot)
 }
 
@@ -404,14 +491,20 @@ pub fn place_robot(
     colliders: &ColliderSet,
     multibodies: &mut MultibodyJointSet,
 ) {
-    let mb = multibodies.get_multibody_mut(robot.multibody).expect("robot multibody");
+    let mb = multibodies
+        .get_multibody_mut(robot.multibody)
+        .expect("robot multibody");
     // zero velocities, then move joints to the angles
     mb.generalized_velocity_mut().fill(0.0);
     let mut disp = vec![0.0 as Real; mb.ndofs()];
     for j in Joint::ALL {
         if let (Some(id), Some(dof)) = (robot.joint_link[j.index()], robot.joint_dof[j.index()]) {
             let current = mb.link(id).expect("link").joint().coords()[3];
-            let target = if j == Joint::RHipYawPitch { angles[Joint::LHipYawPitch.index()] } else { angles[j.index()] };
+            let target = if j == Joint::RHipYawPitch {
+                angles[Joint::LHipYawPitch.index()]
+            } else {
+                angles[j.index()]
+            };
             disp[dof] = target as Real - current;
         }
     }
@@ -422,7 +515,9 @@ pub fn place_robot(
     let mut lowest = Real::INFINITY;
     for (foot, sole) in robot.feet.iter().zip(robot.soles.iter()) {
         let link_id = multibodies.rigid_body_link(*foot).expect("foot link").id;
-        let mb = multibodies.get_multibody(robot.multibody).expect("robot multibody");
+        let mb = multibodies
+            .get_multibody(robot.multibody)
+            .expect("robot multibody");
         let foot_pose = *mb.link(link_id).expect("foot").local_to_world();
         let c = &colliders[*sole];
         let local = c.position_wrt_parent().copied().unwrap_or(Pose::IDENTITY);
@@ -430,14 +525,20 @@ pub fn place_robot(
         for sx in [-1.0, 1.0] {
             for sy in [-1.0, 1.0] {
                 for sz in [-1.0, 1.0] {
-                    let p = foot_pose * (local * Vector::new(sx * half.x, sy * half.y, sz * half.z));
+                    let p =
+                        foot_pose * (local * Vector::new(sx * half.x, sy * half.y, sz * half.z));
                     lowest = lowest.min(p.z);
                 }
             }
         }
     }
-    let mb = multibodies.get_multibody_mut(robot.multibody).expect("robot multibody");
-    bodies[robot.torso].set_position(Pose::from_translation(Vector::new(0.0, 0.0, clearance as Real - lowest)), false);
+    let mb = multibodies
+        .get_multibody_mut(robot.multibody)
+        .expect("robot multibody");
+    bodies[robot.torso].set_position(
+        Pose::from_translation(Vector::new(0.0, 0.0, clearance as Real - lowest)),
+        false,
+    );
     bodies[robot.torso].set_linvel(Vector::ZERO, false);
     bodies[robot.torso].set_angvel(Vector::ZERO, false);
     mb.forward_kinematics(bodies, true);

@@ -35,7 +35,12 @@ pub struct StandSummary {
 
 /// Holds the stand pose for `seconds` (the run goes on after a fall, so that the trace shows it,
 /// unless `stop_on_fall`).
-pub fn run_stand(world: &mut World, seconds: f64, mut trace: Option<&mut Trace>, stop_on_fall: bool) -> Result<StandSummary> {
+pub fn run_stand(
+    world: &mut World,
+    seconds: f64,
+    mut trace: Option<&mut Trace>,
+    stop_on_fall: bool,
+) -> Result<StandSummary> {
     let stand = *world.stand_pose();
     let cycles = (seconds / world.config().physics.control_dt_s).round() as usize;
     let start = world.robot_foot_positions();
@@ -112,7 +117,9 @@ pub fn roll_ball(world: &mut World, speed: f64, max_seconds: f64) -> Result<Ball
             break;
         }
     }
-    let (rest, time) = world.ball_rest().unwrap_or((world.ball_position(), world.time()));
+    let (rest, time) = world
+        .ball_rest()
+        .unwrap_or((world.ball_position(), world.time()));
     Ok(BallSummary {
         speed_m_s: speed,
         rest_distance_m: (rest - start).xy().norm(),
@@ -132,7 +139,10 @@ fn lerp(a: f64, b: f64, s: f64) -> f64 {
 pub fn swing_command(stand: &JointArray, t: f64) -> JointArray {
     let mut q = *stand;
     let shift = (t / 0.8).clamp(0.0, 1.0);
-    for (hip, ankle) in [(Joint::LHipRoll, Joint::LAnkleRoll), (Joint::RHipRoll, Joint::RAnkleRoll)] {
+    for (hip, ankle) in [
+        (Joint::LHipRoll, Joint::LAnkleRoll),
+        (Joint::RHipRoll, Joint::RAnkleRoll),
+    ] {
         q[hip.index()] = lerp(stand[hip.index()], -0.3, shift);
         q[ankle.index()] = lerp(stand[ankle.index()], 0.3, shift);
     }

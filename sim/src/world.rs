@@ -10,7 +10,9 @@ use crate::config::WorldConfig;
 use crate::effects::JointActuator;
 use crate::error::{Result, SimError};
 use crate::joints::{Joint, JointArray, NUM_JOINTS};
-use crate::robot::{insert_robot, RobotDescription, RobotHandles, GROUP_BALL, GROUP_GROUND, GROUP_ROBOT};
+use crate::robot::{
+    insert_robot, RobotDescription, RobotHandles, GROUP_BALL, GROUP_GROUND, GROUP_ROBOT,
+};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -110,8 +112,14 @@ fn v3(v: Vector) -> Vector3<f64> {
 fn iso(p: &Pose) -> Isometry3<f64> {
     let q = p.rotation;
     Isometry3::from_parts(
-        Translation3::new(p.translation.x as f64, p.translation.y as f64, p.translation.z as f64),
-        UnitQuaternion::from_quaternion(Quaternion::new(q.w as f64, q.x as f64, q.y as f64, q.z as f64)),
+        Translation3::new(
+            p.translation.x as f64,
+            p.translation.y as f64,
+            p.translation.z as f64,
+        ),
+        UnitQuaternion::from_quaternion(Quaternion::new(
+            q.w as f64, q.x as f64, q.y as f64, q.z as f64,
+        )),
     )
 }
 
@@ -137,14 +145,26 @@ impl World {
             soft_bodies: SoftBodySet::default(),
             ccd: CCDSolver::new(),
         };
-        let robot = insert_robot(&desc, cfg, &mut sets.bodies, &mut sets.colliders, &mut sets.multibodies)?;
+        let robot = insert_robot(
+            &desc,
+            cfg,
+            &mut sets.bodies,
+            &mut sets.colliders,
+            &mut sets.multibodies,
+        )?;
         // ground: a large box whose top face is z = 0
-        let ground_body = sets.bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.5)));
+        let ground_body = sets
+            .bodies
+            .insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.5)));
         let ground = sets.colliders.insert_with_parent(
             ColliderBuilder::cuboid(50.0, 50.0, 0.5)
                 .friction(cfg.turf.friction as Real)
                 .restitution(cfg.turf.restitution as Real)
-                .collision_groups(InteractionGroups::new(GROUP_GROUND, GROUP_ROBOT | GROUP_BALL, InteractionTestMode::And)),
+                .collision_groups(InteractionGroups::new(
+                    GROUP_GROUND,
+                    GROUP_ROBOT | GROUP_BALL,
+                    InteractionTestMode::And,
+                )),
             ground_body,
             &mut sets.bodies,
         );
@@ -155,8 +175,16 @@ impl World {
         let ball_start = Self::ball_start_position(&robot, &sets, cfg);
         let ball = sets.bodies.insert(
             RigidBodyBuilder::dynamic()
-                .translation(Vector::new(ball_start.x as Real, ball_start.y as Real, ball_start.z as Real))
-                .additional_mass_properties(MassProperties::new(Vector::ZERO, m as Real, Vector::splat(i)))
+                .translation(Vector::new(
+                    ball_start.x as Real,
+                    ball_start.y as Real,
+                    ball_start.z as Real,
+                ))
+                .additional_mass_properties(MassProperties::new(
+                    Vector::ZERO,
+                    m as Real,
+                    Vector::splat(i),
+                ))
                 .ccd_enabled(true)
                 .can_sleep(false),
         );
@@ -166,7 +194,11 @@ impl World {
                 .density(0.0)
                 .friction(cfg.ball.friction as Real)
                 .restitution(cfg.ball.restitution as Real)
-                .collision_groups(InteractionGroups::new(GROUP_BALL, GROUP_ROBOT | GROUP_GROUND, InteractionTestMode::And)),
+                .collision_groups(InteractionGroups::new(
+                    GROUP_BALL,
+                    GROUP_ROBOT | GROUP_GROUND,
+                    InteractionTestMode::And,
+                )),
             ball,
             &mut sets.bodies,
         );
@@ -182,8 +214,11 @@ impl World {
                 let mut effects = cfg.effects_for(*j);
                 if effects.velocity_limit.is_none() && cfg.actuator.velocity_limit_from_urdf {
                     let v = desc.spec(*j).velocity;
-                    effects.velocity_limit =
-                        Some(crate::effects::VelocityLimit { enabled: true, v_pos_rad_s: v, v_neg_rad_s: v });
+                    effects.velocity_limit = Some(crate::effects::VelocityLimit {
+                        enabled: true,
+                        v_pos_rad_s: v,
+                        v_neg_rad_s: v,
+                    });
                 }
                 JointActuator::new(&effects, dt, cfg.physics.control_dt_s)
             })
@@ -231,7 +266,11 @@ impl World {
         let centre = foot * local * nalgebra::Point3::origin();
         let toe = foot * local * nalgebra::Point3::new(half.x as f64, 0.0, 0.0);
         let r = 0.5 * cfg.ball.diameter_m;
-        Vector3::new(toe.x + cfg.ball.gap_to_toe_m + r, centre.y + cfg.ball.lateral_offset_m, r)
+        Vector3::new(
+            toe.x + cfg.ball.gap_to_toe_m + r,
+            centre.y + cfg.ball.lateral_offset_m,
+            r,
+        )
     }
 
     /// Back to the initial state (stand pose, ball at its start, empty delay lines); `seed` seeds
@@ -259,7 +298,11 @@ impl World {
     }
 
     fn apply_friction_effects(&mut self) {
-        let mb = self.sets.multibodies.get_multibody_mut(self.robot.multibody).expect("robot");
+        let mb = self
+            .sets
+            .multibodies
+            .get_multibody_mut(self.robot.multibody)
+            .expect("robot");
         for j in Joint::ALL {
             if let Some(id) = self.robot.joint_link[j.index()] {
                 let dof = mb.link(id).expect("link").assembly_id();
@@ -271,7 +314,11 @@ impl World {
     /// Hangs the robot up, as on a stand for motor identification: the torso is lifted 10 cm, so
     /// the feet swing free, and held fixed. `false` lets it go again (where it is).
     pub fn set_suspended(&mut self, on: bool) {
-        let ty = if on { RigidBodyType::Fixed } else { RigidBodyType::Dynamic };
+        let ty = if on {
+            RigidBodyType::Fixed
+        } else {
+            RigidBodyType::Dynamic
+        };
         let s = &mut self.sets;
         if on && !self.suspended {
             let mut pose = *s.bodies[self.robot.torso].position();
@@ -283,7 +330,10 @@ impl World {
             s.bodies[self.robot.torso].set_linvel(Vector::ZERO, true);
             s.bodies[self.robot.torso].set_angvel(Vector::ZERO, true);
         }
-        let mb = s.multibodies.get_multibody_mut(self.robot.multibody).expect("robot");
+        let mb = s
+            .multibodies
+            .get_multibody_mut(self.robot.multibody)
+            .expect("robot");
         mb.forward_kinematics(&s.bodies, true);
         mb.update_rigid_bodies(&mut s.bodies, true);
         self.suspended = on;
@@ -305,9 +355,18 @@ impl World {
             return;
         };
         let s = &mut self.sets;
-        let mb = s.multibodies.get_multibody_mut(self.robot.multibody).expect("robot");
-        let (ql, dl) = { let k = mb.link(l).expect("link"); (k.joint().coords()[3], k.assembly_id()) };
-        let (qr, dr) = { let k = mb.link(r).expect("link"); (k.joint().coords()[3], k.assembly_id()) };
+        let mb = s
+            .multibodies
+            .get_multibody_mut(self.robot.multibody)
+            .expect("robot");
+        let (ql, dl) = {
+            let k = mb.link(l).expect("link");
+            (k.joint().coords()[3], k.assembly_id())
+        };
+        let (qr, dr) = {
+            let k = mb.link(r).expect("link");
+            (k.joint().coords()[3], k.assembly_id())
+        };
         if ql == qr {
             return;
         }
@@ -378,7 +437,11 @@ impl World {
     /// simulated, and RHipYawPitch, are ignored), run the physics for one cycle, read sensors.
     pub fn control_step(&mut self, command: &JointArray) -> Result<()> {
         if let Some(i) = command.iter().position(|c| !c.is_finite()) {
-            return Err(SimError::InvalidInput(format!("command for {} is {}", Joint::ALL[i].name(), command[i])));
+            return Err(SimError::InvalidInput(format!(
+                "command for {} is {}",
+                Joint::ALL[i].name(),
+                command[i]
+            )));
         }
         let mut cmd = *command;
         cmd[Joint::RHipYawPitch.index()] = cmd[Joint::LHipYawPitch.index()];
@@ -400,18 +463,33 @@ impl World {
 
     fn physics_step(&mut self) -> Result<()> {
         let dt = self.cfg.physics.dt_s;
-        let mb = self.sets.multibodies.get_multibody_mut(self.robot.multibody).expect("robot");
+        let mb = self
+            .sets
+            .multibodies
+            .get_multibody_mut(self.robot.multibody)
+            .expect("robot");
         for j in Joint::ALL {
             let target = self.actuators[j.index()].servo_target(self.step_index, dt);
             self.targets[j.index()] = target;
-            let Some(id) = self.robot.joint_link[j.index()] else { continue };
+            let Some(id) = self.robot.joint_link[j.index()] else {
+                continue;
+            };
             if j == Joint::RHipYawPitch {
                 continue;
             }
             let g = self.cfg.gains_for(j);
-            let (kp, kd) = if self.servos_on { (g.kp_nm_per_rad, g.kd_nms_per_rad) } else { (0.0, 0.0) };
+            let (kp, kd) = if self.servos_on {
+                (g.kp_nm_per_rad, g.kd_nms_per_rad)
+            } else {
+                (0.0, 0.0)
+            };
             let link = mb.link_mut(id).expect("link");
-            link.joint.data.set_motor_position(JointAxis::AngX, target as Real, kp as Real, kd as Real);
+            link.joint.data.set_motor_position(
+                JointAxis::AngX,
+                target as Real,
+                kp as Real,
+                kd as Real,
+            );
         }
         let s = &mut self.sets;
         self.pipeline.step(
@@ -454,13 +532,20 @@ impl World {
             let (new_vh, new_w) = if speed <= decel {
                 (Vector3::zeros(), Vector3::zeros())
             } else {
-                let factor = (speed - decel) / speed * (-self.cfg.turf.viscous_drag_per_s * dt).exp();
+                let factor =
+                    (speed - decel) / speed * (-self.cfg.turf.viscous_drag_per_s * dt).exp();
                 let dv = vh * (factor - 1.0);
                 let dw = Vector3::z().cross(&dv) / r;
                 (vh + dv, w + dw)
             };
-            ball.set_linvel(Vector::new(new_vh.x as Real, new_vh.y as Real, v.z as Real), false);
-            ball.set_angvel(Vector::new(new_w.x as Real, new_w.y as Real, new_w.z as Real), false);
+            ball.set_linvel(
+                Vector::new(new_vh.x as Real, new_vh.y as Real, v.z as Real),
+                false,
+            );
+            ball.set_angvel(
+                Vector::new(new_w.x as Real, new_w.y as Real, new_w.z as Real),
+                false,
+            );
         }
         let speed = v3(ball.linvel()).norm();
         if speed < self.cfg.ball.rest_speed_m_s && self.ball_on_ground {
@@ -481,18 +566,35 @@ impl World {
             let v = v3(b.linvel());
             let w = v3(b.angvel());
             let p = v3(b.translation());
-            if !(v.iter().chain(w.iter()).chain(p.iter()).all(|x| x.is_finite())) {
-                return Err(SimError::BlowUp { time_s: t, what: format!("{name} has a non-finite state") });
+            if !(v
+                .iter()
+                .chain(w.iter())
+                .chain(p.iter())
+                .all(|x| x.is_finite()))
+            {
+                return Err(SimError::BlowUp {
+                    time_s: t,
+                    what: format!("{name} has a non-finite state"),
+                });
             }
             if v.norm() > ABSURD_SPEED || w.norm() > ABSURD_SPIN || p.norm() > 1e3 {
                 return Err(SimError::BlowUp {
                     time_s: t,
-                    what: format!("{name} moves absurdly: |v| = {:.1} m/s, |ω| = {:.1} rad/s", v.norm(), w.norm()),
+                    what: format!(
+                        "{name} moves absurdly: |v| = {:.1} m/s, |ω| = {:.1} rad/s",
+                        v.norm(),
+                        w.norm()
+                    ),
                 });
             }
             Ok(())
         };
-        for (h, name) in self.robot.link_bodies.iter().zip(self.robot.link_names.iter()) {
+        for (h, name) in self
+            .robot
+            .link_bodies
+            .iter()
+            .zip(self.robot.link_names.iter())
+        {
             check(*h, name)?;
         }
         check(self.ball, "ball")
@@ -501,9 +603,13 @@ impl World {
     fn read_sensors(&mut self, dt: f64) {
         let q = self.true_joint_angles();
         for j in Joint::ALL {
-            let a = &self.actuators[j.index()];
-            let gauss: f64 = if a.has_noise() { StandardNormal.sample(&mut self.rng) } else { 0.0 };
-            self.sensors.joint_angles[j.index()] = a.read(q[j.index()], gauss);
+            let a = &mut self.actuators[j.index()];
+            let gauss: f64 = if a.has_noise() {
+                StandardNormal.sample(&mut self.rng)
+            } else {
+                0.0
+            };
+            self.sensors.joint_angles[j.index()] = a.sample(q[j.index()], gauss);
         }
         let torso = &self.sets.bodies[self.robot.torso];
         let pose = iso(torso.position());
@@ -525,7 +631,11 @@ impl World {
                 Vector3::zeros()
             }
         };
-        let (gyro_n, accel_n, angle_n) = (noise(imu.gyro_noise_rad_s), noise(imu.accel_noise_m_s2), noise(imu.angle_noise_rad));
+        let (gyro_n, accel_n, angle_n) = (
+            noise(imu.gyro_noise_rad_s),
+            noise(imu.accel_noise_m_s2),
+            noise(imu.angle_noise_rad),
+        );
         let (r, p, y) = pose.rotation.euler_angles();
         self.sensors.time_s = self.time();
         self.sensors.torso_rpy = Vector3::new(r, p, y) + angle_n;
@@ -536,7 +646,11 @@ impl World {
 
     /// True joint angles, rad (joints that are not simulated report their fixed stand angle).
     pub fn true_joint_angles(&self) -> JointArray {
-        let mb = self.sets.multibodies.get_multibody(self.robot.multibody).expect("robot");
+        let mb = self
+            .sets
+            .multibodies
+            .get_multibody(self.robot.multibody)
+            .expect("robot");
         let mut q = self.stand;
         for j in Joint::ALL {
             if let Some(id) = self.robot.joint_link[j.index()] {
@@ -548,7 +662,11 @@ impl World {
 
     /// True joint velocities, rad/s.
     pub fn joint_velocities(&self) -> JointArray {
-        let mb = self.sets.multibodies.get_multibody(self.robot.multibody).expect("robot");
+        let mb = self
+            .sets
+            .multibodies
+            .get_multibody(self.robot.multibody)
+            .expect("robot");
         let v = mb.generalized_velocity();
         let mut out = [0.0; NUM_JOINTS];
         for j in Joint::ALL {
@@ -575,7 +693,8 @@ impl World {
             let g = self.cfg.gains_for(j);
             let limit = g.torque_limit_factor * self.desc.spec(j).effort;
             let i = j.index();
-            tau[i] = (g.kp_nm_per_rad * (self.targets[i] - q[i]) - g.kd_nms_per_rad * qd[i]).clamp(-limit, limit);
+            tau[i] = (g.kp_nm_per_rad * (self.targets[i] - q[i]) - g.kd_nms_per_rad * qd[i])
+                .clamp(-limit, limit);
         }
         tau
     }
@@ -599,7 +718,11 @@ impl World {
 
     /// Total robot mass as simulated, kg.
     pub fn robot_mass(&self) -> f64 {
-        self.robot.link_bodies.iter().map(|h| self.sets.bodies[*h].mass() as f64).sum()
+        self.robot
+            .link_bodies
+            .iter()
+            .map(|h| self.sets.bodies[*h].mass() as f64)
+            .sum()
     }
 
     /// Pose of the torso frame in the world.
@@ -609,7 +732,10 @@ impl World {
 
     /// Pose of a link frame in the world, by link name.
     pub fn link_pose(&self, name: &str) -> Option<Isometry3<f64>> {
-        self.robot.bodies.get(name).map(|h| iso(self.sets.bodies[*h].position()))
+        self.robot
+            .bodies
+            .get(name)
+            .map(|h| iso(self.sets.bodies[*h].position()))
     }
 
     /// Pose of each sole's box centre in the world (left, right).
@@ -617,7 +743,8 @@ impl World {
         // from the body pose: collider poses are only refreshed by a physics step
         [0, 1].map(|i| {
             let c = &self.sets.colliders[self.robot.soles[i]];
-            iso(self.sets.bodies[self.robot.feet[i]].position()) * iso(c.position_wrt_parent().unwrap_or(&Pose::IDENTITY))
+            iso(self.sets.bodies[self.robot.feet[i]].position())
+                * iso(c.position_wrt_parent().unwrap_or(&Pose::IDENTITY))
         })
     }
 
@@ -628,7 +755,9 @@ impl World {
     }
 
     fn touching(&self, pair: &ContactPair) -> bool {
-        pair.manifolds().iter().any(|m| m.points.iter().any(|p| (p.dist as f64) < TOUCH_DISTANCE))
+        pair.manifolds()
+            .iter()
+            .any(|m| m.points.iter().any(|p| (p.dist as f64) < TOUCH_DISTANCE))
     }
 
     /// Whether each sole (left, right) touches the ground.
@@ -644,7 +773,11 @@ impl World {
     /// The first robot link other than the soles that touches the ground, if any.
     pub fn non_sole_ground_contact(&self) -> Option<String> {
         for pair in self.sets.narrow_phase.contact_pairs_with(self.ground) {
-            let other = if pair.collider1 == self.ground { pair.collider2 } else { pair.collider1 };
+            let other = if pair.collider1 == self.ground {
+                pair.collider2
+            } else {
+                pair.collider1
+            };
             if self.robot.soles.contains(&other) {
                 continue;
             }
@@ -657,12 +790,16 @@ impl World {
         None
     }
 
-    /// Ground contact points and normal forces under each sole over the last step: (world point, N).
-    pub fn sole_contact_forces(&self) -> Vec<(Vector3<f64>, f64)> {
-        let mut out = Vec::new();
+    /// Ground contact points and normal forces under each sole (left, right) over the last step:
+    /// (world point, N).
+    pub fn sole_contact_forces(&self) -> [Vec<(Vector3<f64>, f64)>; 2] {
         let dt = self.cfg.physics.dt_s;
-        for sole in self.robot.soles {
-            let Some(pair) = self.sets.narrow_phase.contact_pair(sole, self.ground) else { continue };
+        [0, 1].map(|i| {
+            let sole = self.robot.soles[i];
+            let mut out = Vec::new();
+            let Some(pair) = self.sets.narrow_phase.contact_pair(sole, self.ground) else {
+                return out;
+            };
             let sole_first = pair.collider1 == sole;
             let pose = self.sets.colliders[sole].position();
             for m in pair.manifolds() {
@@ -675,8 +812,8 @@ impl World {
                     }
                 }
             }
-        }
-        out
+            out
+        })
     }
 
     /// Whether the robot has fallen, and why.
@@ -698,22 +835,52 @@ impl World {
         v3(self.sets.bodies[self.ball].linvel())
     }
 
-    /// Where the ball starts after a reset.
+    /// Where the ball starts after a reset (in front of the right foot).
     pub fn ball_start(&self) -> Vector3<f64> {
         self.ball_start
     }
 
+    /// The ball's start in front of the given kick foot (the robot is symmetric: y mirrored).
+    pub fn ball_start_for(&self, side: crate::kinematics::Side) -> Vector3<f64> {
+        let mut p = self.ball_start;
+        if side == crate::kinematics::Side::Left {
+            p.y = -p.y;
+        }
+        p
+    }
+
     /// Puts the ball at `position` with linear velocity `velocity`, rolling without slip
     /// (ω = ẑ×v/r) when `rolling` is set, else without spin.
-    pub fn set_ball(&mut self, position: Vector3<f64>, velocity: Vector3<f64>, rolling: bool) -> Result<()> {
-        if !(position.iter().chain(velocity.iter()).all(|x| x.is_finite())) {
-            return Err(SimError::InvalidInput("ball position and velocity must be finite".into()));
+    pub fn set_ball(
+        &mut self,
+        position: Vector3<f64>,
+        velocity: Vector3<f64>,
+        rolling: bool,
+    ) -> Result<()> {
+        if !(position
+            .iter()
+            .chain(velocity.iter())
+            .all(|x| x.is_finite()))
+        {
+            return Err(SimError::InvalidInput(
+                "ball position and velocity must be finite".into(),
+            ));
         }
         let r = 0.5 * self.cfg.ball.diameter_m;
-        let w = if rolling { Vector3::z().cross(&velocity) / r } else { Vector3::zeros() };
+        let w = if rolling {
+            Vector3::z().cross(&velocity) / r
+        } else {
+            Vector3::zeros()
+        };
         let b = &mut self.sets.bodies[self.ball];
-        b.set_translation(Vector::new(position.x as Real, position.y as Real, position.z as Real), true);
-        b.set_linvel(Vector::new(velocity.x as Real, velocity.y as Real, velocity.z as Real), true);
+        b.set_translation(
+            Vector::new(position.x as Real, position.y as Real, position.z as Real),
+            true,
+        );
+        b.set_linvel(
+            Vector::new(velocity.x as Real, velocity.y as Real, velocity.z as Real),
+            true,
+        );
         b.set_angvel(Vector::new(w.x as Real, w.y as Real, w.z as Real), true);
         self.ball_still_s = 0.0;
         self.ball_rest = None;

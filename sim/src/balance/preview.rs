@@ -49,7 +49,11 @@ fn dare(a: &Matrix4<f64>, b: &Vector4<f64>, q: &Matrix4<f64>, r: f64) -> Result<
     for _ in 0..100 {
         let m = (Matrix4::identity() + gk * hk)
             .try_inverse()
-            .ok_or_else(|| SimError::InvalidInput("preview control: singular step in the Riccati solver".into()))?;
+            .ok_or_else(|| {
+                SimError::InvalidInput(
+                    "preview control: singular step in the Riccati solver".into(),
+                )
+            })?;
         let a_next = ak * m * ak;
         let g_next = gk + ak * m * gk * ak.transpose();
         let h_next = hk + ak.transpose() * hk * m * ak;
@@ -64,15 +68,27 @@ fn dare(a: &Matrix4<f64>, b: &Vector4<f64>, q: &Matrix4<f64>, r: f64) -> Result<
             return Ok((hk + hk.transpose()) * 0.5);
         }
     }
-    Err(SimError::InvalidInput("preview control: the Riccati equation has no stabilising solution".into()))
+    Err(SimError::InvalidInput(
+        "preview control: the Riccati equation has no stabilising solution".into(),
+    ))
 }
 
 impl PreviewGains {
     /// Gains for a general 3-state model (A, B, C) with weights Qe, Qx (a 3×3 weight on the state
     /// increments), R, and N preview steps.
-    pub fn for_model(a: Matrix3<f64>, b: Vector3<f64>, c: RowVector3<f64>, qe: f64, qx: Matrix3<f64>, r: f64, n: usize) -> Result<Self> {
+    pub fn for_model(
+        a: Matrix3<f64>,
+        b: Vector3<f64>,
+        c: RowVector3<f64>,
+        qe: f64,
+        qx: Matrix3<f64>,
+        r: f64,
+        n: usize,
+    ) -> Result<Self> {
         if !(qe > 0.0 && r > 0.0 && qx.iter().all(|v| v.is_finite())) || n == 0 {
-            return Err(SimError::InvalidInput("preview control needs Qe > 0, Qx ≥ 0, R > 0, N ≥ 1".into()));
+            return Err(SimError::InvalidInput(
+                "preview control needs Qe > 0, Qx ≥ 0, R > 0, N ≥ 1".into(),
+            ));
         }
         let ca = c * a;
         let cb = (c * b)[(0, 0)];
@@ -82,7 +98,9 @@ impl PreviewGains {
         at.fixed_view_mut::<3, 3>(1, 1).copy_from(&a);
         let bt = Vector4::new(cb, b[0], b[1], b[2]);
         let it = Vector4::new(1.0, 0.0, 0.0, 0.0);
-        let mut ft = Matrix4::<f64>::zeros().fixed_view::<4, 3>(0, 0).into_owned();
+        let mut ft = Matrix4::<f64>::zeros()
+            .fixed_view::<4, 3>(0, 0)
+            .into_owned();
         ft.fixed_view_mut::<1, 3>(0, 0).copy_from(&ca);
         ft.fixed_view_mut::<3, 3>(1, 0).copy_from(&a);
         let mut q = Matrix4::zeros();
@@ -105,7 +123,15 @@ impl PreviewGains {
         }
         let eig = ac.complex_eigenvalues();
         let eigenvalues = eig.iter().map(|z| (z.re, z.im)).collect();
-        Ok(PreviewGains { gi, gx, gd, eigenvalues, a, b, c })
+        Ok(PreviewGains {
+            gi,
+            gx,
+            gd,
+            eigenvalues,
+            a,
+            b,
+            c,
+        })
     }
 
     /// Kajita's cart-table with jerk input at COM height `z_c` (m), cycle `t` (s), N previews;
@@ -119,7 +145,15 @@ impl PreviewGains {
 
     /// Czarnetzki's (B-Human's) variant with state [c, ċ, p] and input ṗ; Qx weighs the ZMP
     /// increment only (Qx·CᵀC), which is what reproduces B-Human's 2015 kick gains.
-    pub fn czarnetzki(z_h: f64, t: f64, g: f64, qe: f64, qx: f64, r: f64, n: usize) -> Result<Self> {
+    pub fn czarnetzki(
+        z_h: f64,
+        t: f64,
+        g: f64,
+        qe: f64,
+        qx: f64,
+        r: f64,
+        n: usize,
+    ) -> Result<Self> {
         let k = g * t / z_h;
         let a = Matrix3::new(1.0, t, 0.0, k, 1.0, -k, 0.0, 0.0, 1.0);
         let b = Vector3::new(0.0, 0.0, t);
@@ -142,8 +176,16 @@ pub struct PreviewController {
 impl PreviewController {
     /// Starts at rest with the COM at `c0`.
     pub fn new(gains: PreviewGains, c0: f64) -> Self {
-        let x = if gains.c[(0, 2)] == 1.0 { Vector3::new(c0, 0.0, c0) } else { Vector3::new(c0, 0.0, 0.0) };
-        PreviewController { gains, x, error_sum: 0.0 }
+        let x = if gains.c[(0, 2)] == 1.0 {
+            Vector3::new(c0, 0.0, c0)
+        } else {
+            Vector3::new(c0, 0.0, 0.0)
+        };
+        PreviewController {
+            gains,
+            x,
+            error_sum: 0.0,
+        }
     }
 
     /// The ZMP of the model state.
@@ -165,7 +207,11 @@ impl PreviewController {
         let now = reference.first().copied().unwrap_or(p);
         self.error_sum += p - now;
         let last = reference.last().copied().unwrap_or(p);
-        let preview: f64 = g.gd.iter().enumerate().map(|(j, gd)| gd * reference.get(j + 1).copied().unwrap_or(last)).sum();
+        let preview: f64 =
+            g.gd.iter()
+                .enumerate()
+                .map(|(j, gd)| gd * reference.get(j + 1).copied().unwrap_or(last))
+                .sum();
         let u = -g.gi * self.error_sum - (g.gx * self.x)[(0, 0)] - preview;
         self.x = g.a * self.x + g.b * u;
         self.x[0]
@@ -188,21 +234,39 @@ mod tests {
         for (a, b) in g.gx.iter().zip([23095.03, 4201.995, 78.0351]) {
             assert!(rel(*a, b) < 1e-3, "Gx {a} vs {b}");
         }
-        for (i, b) in [(0, -652.61), (1, -765.42), (2, -897.94), (3, -1002.55), (4, -1062.22), (10, -837.99), (20, -439.77), (30, -238.25), (40, -128.91), (49, -74.163)] {
+        for (i, b) in [
+            (0, -652.61),
+            (1, -765.42),
+            (2, -897.94),
+            (3, -1002.55),
+            (4, -1062.22),
+            (10, -837.99),
+            (20, -439.77),
+            (30, -238.25),
+            (40, -128.91),
+            (49, -74.163),
+        ] {
             assert!(rel(g.gd[i], b) < 1e-3, "Gd({}) {} vs {b}", i + 1, g.gd[i]);
         }
         let sum: f64 = g.gd.iter().sum();
         assert!(rel(sum, -21924.4) < 1e-3, "ΣGd {sum}");
         let mut eig = g.eigenvalues.clone();
         eig.sort_by(|a, b| a.0.total_cmp(&b.0));
-        assert!((eig[0].0 - 0.6489).abs() < 1e-3 && (eig[0].1.abs() - 0.2461).abs() < 1e-3, "{eig:?}");
+        assert!(
+            (eig[0].0 - 0.6489).abs() < 1e-3 && (eig[0].1.abs() - 0.2461).abs() < 1e-3,
+            "{eig:?}"
+        );
         assert!((eig[3].0 - 0.94042).abs() < 1e-3, "{eig:?}");
         // the infinite preview sums to −Gx[0]
         let long = PreviewGains::kajita(0.26, 0.01, 9.81, 1.0, 0.0, 1e-6, 3000).unwrap();
         let total: f64 = long.gd.iter().sum();
         assert!(rel(total, -long.gx[0]) < 1e-6, "{total} vs {}", -long.gx[0]);
         let g2 = PreviewGains::kajita(0.262, 0.01, 9.81, 1.0, 0.0, 1e-6, 50).unwrap();
-        assert!(rel(g2.gi, 651.80) < 1e-3 && rel(g2.gx[0], 23141.5) < 1e-3 && rel(g2.gx[2], 78.248) < 1e-3);
+        assert!(
+            rel(g2.gi, 651.80) < 1e-3
+                && rel(g2.gx[0], 23141.5) < 1e-3
+                && rel(g2.gx[2], 78.248) < 1e-3
+        );
     }
 
     #[test]

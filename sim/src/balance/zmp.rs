@@ -30,7 +30,11 @@ pub struct ZmpEstimatorConfig {
 
 impl Default for ZmpEstimatorConfig {
     fn default() -> Self {
-        ZmpEstimatorConfig { tilt_gain_m_per_rad: [0.030, -0.030], use_motor_model: true, gravity_m_s2: 9.81 }
+        ZmpEstimatorConfig {
+            tilt_gain_m_per_rad: [0.030, -0.030],
+            use_motor_model: true,
+            gravity_m_s2: 9.81,
+        }
     }
 }
 
@@ -50,8 +54,15 @@ pub struct ZmpEstimator {
 
 impl ZmpEstimator {
     /// Starts from the measured angles `q0` with per-joint motor parameters.
-    pub fn new(cfg: ZmpEstimatorConfig, params: BTreeMap<Joint, MotorParams>, q0: &JointArray) -> Self {
-        let states = params.keys().map(|j| (*j, MotorState::at_rest(q0[j.index()]))).collect();
+    pub fn new(
+        cfg: ZmpEstimatorConfig,
+        params: BTreeMap<Joint, MotorParams>,
+        q0: &JointArray,
+    ) -> Self {
+        let states = params
+            .keys()
+            .map(|j| (*j, MotorState::at_rest(q0[j.index()])))
+            .collect();
         let pending = params
             .iter()
             .map(|(j, p)| {
@@ -59,7 +70,15 @@ impl ZmpEstimator {
                 (*j, std::iter::repeat_n(q0[j.index()], lag).collect())
             })
             .collect();
-        ZmpEstimator { cfg, params, states, pending, angles: *q0, com: Vector3::zeros(), zmp: Vector2::zeros() }
+        ZmpEstimator {
+            cfg,
+            params,
+            states,
+            pending,
+            angles: *q0,
+            com: Vector3::zeros(),
+            zmp: Vector2::zeros(),
+        }
     }
 
     /// The angles the estimator currently assumes.
@@ -129,20 +148,115 @@ pub fn distance_outside(p: &Vector2<f64>, x: (f64, f64), y: (f64, f64)) -> f64 {
     (dx * dx + dy * dy).sqrt()
 }
 
+/// Convex hull of points in the plane (Andrew's monotone chain), counter-clockwise, without
+/// collinear points.
+pub fn convex_hull(points: &[Vector2<f64>]) -> Vec<Vector2<f64>> {
+    let mut p: Vec<Vector2<f64>> = points.to_vec();
+    p.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let cross = |o: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>| {
+        (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x)
+    };
+    let mut hull: Vec<Vector2<f64>> = Vec::with_capacity(2 * p.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &Vector2<f64>>> = if pass == 0 {
+            Box::new(p.iter())
+        } else {
+            Box::new(p.iter().rev())
+        };
+        for q in iter {
+            while hull.len() >= start + 2
+                && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(*q);
+        }
+        hull.pop();
+    }
+    hull
+}
+
+/// Distance of a point outside a convex polygon given counter-clockwise (0 inside or on the
+/// boundary), m.
+pub fn distance_outside_polygon(p: &Vector2<f64>, hull: &[Vector2<f64>]) -> f64 {
+    let n = hull.len();
+    if n == 0 {
+        return f64::INFINITY;
+    }
+    if n == 1 {
+        return (p - hull[0]).norm();
+    }
+    let mut inside = n >= 3;
+    let mut best = f64::INFINITY;
+    for i in 0..n {
+        let (a, b) = (hull[i], hull[(i + 1) % n]);
+        let e = b - a;
+        let cross = e.x * (p.y - a.y) - e.y * (p.x - a.x);
+        if cross < 0.0 {
+            inside = false;
+        }
+        let t = ((p - a).dot(&e) / e.norm_squared()).clamp(0.0, 1.0);
+        best = best.min((p - (a + e * t)).norm());
+    }
+    if inside {
+        0.0
+    } else {
+        best
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn cop_is_the_force_weighted_mean() {
-        let c = centre_of_pressure(&[(Vector3::new(0.0, 0.0, 0.0), 1.0), (Vector3::new(1.0, 0.0, 0.0), 3.0)]).unwrap();
+        let c = centre_of_pressure(&[
+            (Vector3::new(0.0, 0.0, 0.0), 1.0),
+            (Vector3::new(1.0, 0.0, 0.0), 3.0),
+        ])
+        .unwrap();
         assert!((c.x - 0.75).abs() < 1e-12);
         assert!(centre_of_pressure(&[]).is_none());
     }
 
     #[test]
     fn distance_outside_is_zero_inside_and_euclidean_outside() {
-        assert_eq!(distance_outside(&Vector2::new(0.0, 0.0), (-1.0, 1.0), (-1.0, 1.0)), 0.0);
-        assert!((distance_outside(&Vector2::new(4.0, 5.0), (-1.0, 1.0), (-1.0, 1.0)) - 5.0).abs() < 1e-12);
+        assert_eq!(
+            distance_outside(&Vector2::new(0.0, 0.0), (-1.0, 1.0), (-1.0, 1.0)),
+            0.0
+        );
+        assert!(
+            (distance_outside(&Vector2::new(4.0, 5.0), (-1.0, 1.0), (-1.0, 1.0)) - 5.0).abs()
+                < 1e-12
+        );
+    }
+
+    #[test]
+    fn hull_of_two_offset_squares_spans_both_and_distance_matches_geometry() {
+        let sq = |cx: f64, cy: f64| {
+            [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+                .map(|(x, y)| Vector2::new(cx + x, cy + y))
+        };
+        let mut pts = sq(0.0, 0.0).to_vec();
+        pts.extend(sq(3.0, 3.0));
+        pts.push(Vector2::new(0.5, 0.5)); // interior point drops out
+        let h = convex_hull(&pts);
+        assert_eq!(h.len(), 6);
+        // the gap between the squares' corners is inside the hull, not inside either square
+        assert_eq!(distance_outside_polygon(&Vector2::new(1.5, 1.5), &h), 0.0);
+        // beyond the hull's diagonal edge from (1,-1) to (4,2): distance to that line
+        let p = Vector2::new(3.0, 0.0);
+        let expected = ((p - Vector2::new(1.0f64, -1.0))
+            .perp(&Vector2::new(3.0f64, 3.0))
+            .abs())
+            / (18.0f64).sqrt();
+        assert!((distance_outside_polygon(&p, &h) - expected).abs() < 1e-12);
+        assert!((distance_outside_polygon(&Vector2::new(-3.0, 0.0), &h) - 2.0).abs() < 1e-12);
     }
 }

@@ -92,12 +92,22 @@ fn mm(v: [f64; 3]) -> Vector3<f64> {
 impl BezierKick {
     /// Builds the curve; `file` names the source in errors.
     pub fn from_spec(spec: BezierKickSpec, file: &str) -> Result<Self> {
-        let bad = |field: String, reason: String| SimError::InvalidConfig { file: file.into(), field, reason };
+        let bad = |field: String, reason: String| SimError::InvalidConfig {
+            file: file.into(),
+            field,
+            reason,
+        };
         if spec.phase.is_empty() {
-            return Err(bad("phase".into(), "a kick needs at least one phase".into()));
+            return Err(bad(
+                "phase".into(),
+                "a kick needs at least one phase".into(),
+            ));
         }
         if spec.foot != "left" && spec.foot != "right" {
-            return Err(bad("foot".into(), format!("must be `left` or `right`, got `{}`", spec.foot)));
+            return Err(bad(
+                "foot".into(),
+                format!("must be `left` or `right`, got `{}`", spec.foot),
+            ));
         }
         if spec.origin_mm.iter().any(|x| !x.is_finite()) {
             return Err(bad("origin_mm".into(), "must be finite".into()));
@@ -107,10 +117,21 @@ impl BezierKick {
         let origin = mm(spec.origin_mm);
         for (i, ph) in spec.phase.iter().enumerate() {
             if !(ph.duration_ms.is_finite() && ph.duration_ms > 0.0) {
-                return Err(bad(format!("phase[{i}].duration_ms"), format!("must be positive, got {}", ph.duration_ms)));
+                return Err(bad(
+                    format!("phase[{i}].duration_ms"),
+                    format!("must be positive, got {}", ph.duration_ms),
+                ));
             }
-            if ph.tra1_mm.iter().chain(ph.tra2_mm.iter()).any(|x| !x.is_finite()) {
-                return Err(bad(format!("phase[{i}]"), "via points must be finite".into()));
+            if ph
+                .tra1_mm
+                .iter()
+                .chain(ph.tra2_mm.iter())
+                .any(|x| !x.is_finite())
+            {
+                return Err(bad(
+                    format!("phase[{i}]"),
+                    "via points must be finite".into(),
+                ));
             }
             let dur = ph.duration_ms * 1e-3;
             let p0 = segments.last().map_or(origin, |s| s.p[3]);
@@ -124,7 +145,11 @@ impl BezierKick {
                 }
                 None => p0,
             };
-            segments.push(Segment { start, duration: dur, p: [p0, p1, mm(ph.tra1_mm), mm(ph.tra2_mm)] });
+            segments.push(Segment {
+                start,
+                duration: dur,
+                p: [p0, p1, mm(ph.tra1_mm), mm(ph.tra2_mm)],
+            });
             start += dur;
         }
         Ok(BezierKick { spec, segments })
@@ -132,21 +157,29 @@ impl BezierKick {
 
     /// Parses a kick file's text.
     pub fn from_toml_str(text: &str, file: &str) -> Result<Self> {
-        let spec: BezierKickSpec =
-            toml::from_str(text).map_err(|e| SimError::ConfigParse { file: file.into(), message: e.to_string() })?;
+        let spec: BezierKickSpec = toml::from_str(text).map_err(|e| SimError::ConfigParse {
+            file: file.into(),
+            message: e.to_string(),
+        })?;
         Self::from_spec(spec, file)
     }
 
     /// Reads a kick file.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.into(),
+            source,
+        })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
     /// The shipped forward kick.
     pub fn default_forward() -> Self {
-        Self::from_toml_str(DEFAULT_BEZIER_KICK, "<embedded configs/kicks/bezier_forward.toml>")
-            .expect("the shipped kick file is valid (checked by a test)")
+        Self::from_toml_str(
+            DEFAULT_BEZIER_KICK,
+            "<embedded configs/kicks/bezier_forward.toml>",
+        )
+        .expect("the shipped kick file is valid (checked by a test)")
     }
 
     /// Total duration, s.
@@ -156,7 +189,10 @@ impl BezierKick {
 
     /// Start and end time of each phase, s.
     pub fn phase_times(&self) -> Vec<(f64, f64)> {
-        self.segments.iter().map(|s| (s.start, s.start + s.duration)).collect()
+        self.segments
+            .iter()
+            .map(|s| (s.start, s.start + s.duration))
+            .collect()
     }
 
     /// Position (m) and velocity (m/s) at time t (clamped to the kick's duration).
@@ -171,7 +207,8 @@ impl BezierKick {
         let [p0, p1, p2, p3] = seg.p;
         let v = 1.0 - u;
         let pos = p0 * v * v * v + p1 * 3.0 * v * v * u + p2 * 3.0 * v * u * u + p3 * u * u * u;
-        let dpos = ((p1 - p0) * 3.0 * v * v + (p2 - p1) * 6.0 * v * u + (p3 - p2) * 3.0 * u * u) / seg.duration;
+        let dpos = ((p1 - p0) * 3.0 * v * v + (p2 - p1) * 6.0 * v * u + (p3 - p2) * 3.0 * u * u)
+            / seg.duration;
         (pos, dpos)
     }
 }
@@ -190,7 +227,12 @@ mod tests {
     #[test]
     fn zero_duration_phase_is_rejected_with_its_field() {
         let text = DEFAULT_BEZIER_KICK.replacen("duration_ms = 300", "duration_ms = 0", 1);
-        let e = BezierKick::from_toml_str(&text, "k.toml").unwrap_err().to_string();
-        assert!(e.contains("k.toml") && e.contains("phase[0].duration_ms"), "{e}");
+        let e = BezierKick::from_toml_str(&text, "k.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("k.toml") && e.contains("phase[0].duration_ms"),
+            "{e}"
+        );
     }
 }

@@ -85,7 +85,12 @@ impl DmpSettings {
     /// B-Human's 2015 kick settings: 35 weights, overlap 0.15, final phase 0.1, α_z = 25,
     /// explicit Euler with 4 substeps of the 10 ms cycle.
     pub fn bhuman_2015() -> Self {
-        DmpSettings { final_phase: 0.1, integrator: Integrator::Euler, ridge: None, ..Default::default() }
+        DmpSettings {
+            final_phase: 0.1,
+            integrator: Integrator::Euler,
+            ridge: None,
+            ..Default::default()
+        }
     }
 
     /// β_z in use.
@@ -108,9 +113,14 @@ impl DmpSettings {
             return bad(format!("overlap must be in (0, 1), got {}", self.overlap));
         }
         if !(self.final_phase > 0.0 && self.final_phase < 1.0) {
-            return bad(format!("final_phase must be in (0, 1), got {}", self.final_phase));
+            return bad(format!(
+                "final_phase must be in (0, 1), got {}",
+                self.final_phase
+            ));
         }
-        if !(self.alpha_z.is_finite() && self.alpha_z > 0.0) || !(self.beta().is_finite() && self.beta() > 0.0) {
+        if !(self.alpha_z.is_finite() && self.alpha_z > 0.0)
+            || !(self.beta().is_finite() && self.beta() > 0.0)
+        {
             return bad("alpha_z and beta_z must be positive".into());
         }
         if !(self.dt_s.is_finite() && self.dt_s > 0.0) || self.substeps == 0 {
@@ -137,8 +147,13 @@ pub struct Basis {
 impl Basis {
     /// Centres evenly spaced in time and mapped to phase; widths from the overlap.
     pub fn new(n: usize, overlap: f64, alpha_s: f64) -> Self {
-        let centres: Vec<f64> = (0..n).map(|i| (-alpha_s * i as f64 / (n - 1) as f64).exp()).collect();
-        let mut widths: Vec<f64> = centres.windows(2).map(|c| -overlap.ln() / (c[1] - c[0]).powi(2)).collect();
+        let centres: Vec<f64> = (0..n)
+            .map(|i| (-alpha_s * i as f64 / (n - 1) as f64).exp())
+            .collect();
+        let mut widths: Vec<f64> = centres
+            .windows(2)
+            .map(|c| -overlap.ln() / (c[1] - c[0]).powi(2))
+            .collect();
         widths.push(*widths.last().expect("n ≥ 2"));
         Basis { centres, widths }
     }
@@ -199,7 +214,8 @@ fn gradient(t: &[f64], y: &[f64]) -> Vec<f64> {
             } else {
                 let (h0, h1) = (t[i] - t[i - 1], t[i + 1] - t[i]);
                 // second-order central difference on an uneven grid
-                (h0 * h0 * y[i + 1] - h1 * h1 * y[i - 1] + (h1 * h1 - h0 * h0) * y[i]) / (h0 * h1 * (h0 + h1))
+                (h0 * h0 * y[i + 1] - h1 * h1 * y[i - 1] + (h1 * h1 - h0 * h0) * y[i])
+                    / (h0 * h1 * (h0 + h1))
             }
         })
         .collect()
@@ -225,14 +241,21 @@ impl Demonstration {
         if d == 0 {
             return bad("no dimensions".into());
         }
-        for (name, rows) in [("positions", Some(&self.y)), ("velocities", self.yd.as_ref()), ("accelerations", self.ydd.as_ref())] {
+        for (name, rows) in [
+            ("positions", Some(&self.y)),
+            ("velocities", self.yd.as_ref()),
+            ("accelerations", self.ydd.as_ref()),
+        ] {
             let Some(rows) = rows else { continue };
             if rows.len() != n {
                 return bad(format!("{n} times but {} {name}", rows.len()));
             }
             for (i, r) in rows.iter().enumerate() {
                 if r.len() != d {
-                    return bad(format!("{name} row {i} has {} values, expected {d}", r.len()));
+                    return bad(format!(
+                        "{name} row {i} has {} values, expected {d}",
+                        r.len()
+                    ));
                 }
                 if r.iter().any(|x| !x.is_finite()) {
                     return bad(format!("{name} row {i} is not finite"));
@@ -255,8 +278,14 @@ impl Demonstration {
     /// (y, ẏ, ÿ) of dimension k, derivatives by differences where not given.
     pub fn derivatives(&self, k: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
         let y = Self::column(&self.y, k);
-        let yd = self.yd.as_ref().map_or_else(|| gradient(&self.t, &y), |v| Self::column(v, k));
-        let ydd = self.ydd.as_ref().map_or_else(|| gradient(&self.t, &yd), |v| Self::column(v, k));
+        let yd = self
+            .yd
+            .as_ref()
+            .map_or_else(|| gradient(&self.t, &y), |v| Self::column(v, k));
+        let ydd = self
+            .ydd
+            .as_ref()
+            .map_or_else(|| gradient(&self.t, &yd), |v| Self::column(v, k));
         (y, yd, ydd)
     }
 }
@@ -295,13 +324,18 @@ impl Dmp {
         let n = demo.t.len();
         let tau = demo.t[n - 1] - t0;
         let (az, bz) = (settings.alpha_z, settings.beta());
-        let s: Vec<f64> = demo.t.iter().map(|t| (-alpha_s * (t - t0) / tau).exp()).collect();
+        let s: Vec<f64> = demo
+            .t
+            .iter()
+            .map(|t| (-alpha_s * (t - t0) / tau).exp())
+            .collect();
         let mut psi = vec![vec![0.0; settings.n_weights]; n];
         for (row, si) in psi.iter_mut().zip(&s) {
             basis.activations(*si, row);
         }
         let mut weights = Vec::new();
-        let (mut y0, mut yd0, mut ydd0, mut goal, mut gd) = (vec![], vec![], vec![], vec![], vec![]);
+        let (mut y0, mut yd0, mut ydd0, mut goal, mut gd) =
+            (vec![], vec![], vec![], vec![], vec![]);
         for k in 0..demo.dims() {
             let (y, yd, ydd) = demo.derivatives(k);
             let target = Quintic::new(0.0, tau, (y[0], yd[0], ydd[0]), (y[n - 1], yd[n - 1], 0.0));
@@ -309,7 +343,9 @@ impl Dmp {
             let f: Vec<f64> = (0..n)
                 .map(|i| {
                     let (gp, gpd, gpdd) = target.eval(demo.t[i] - t0);
-                    tau * tau * ydd[i] - az * (bz * (gp - y[i]) + tau * gpd - tau * yd[i]) - tau * tau * gpdd
+                    tau * tau * ydd[i]
+                        - az * (bz * (gp - y[i]) + tau * gpd - tau * yd[i])
+                        - tau * tau * gpdd
                 })
                 .collect();
             let w = match settings.ridge {
@@ -336,7 +372,17 @@ impl Dmp {
             goal.push(y[n - 1]);
             gd.push(yd[n - 1]);
         }
-        Ok(Dmp { settings: settings.clone(), basis, weights, tau, y0, yd0, ydd0, goal, goal_velocity: gd })
+        Ok(Dmp {
+            settings: settings.clone(),
+            basis,
+            weights,
+            tau,
+            y0,
+            yd0,
+            ydd0,
+            goal,
+            goal_velocity: gd,
+        })
     }
 
     /// Number of dimensions.
@@ -353,7 +399,11 @@ impl Dmp {
     pub fn set_flat_weights(&mut self, w: &[f64]) -> Result<()> {
         let n = self.settings.n_weights;
         if w.len() != n * self.dims() {
-            return Err(SimError::InvalidInput(format!("expected {} weights, got {}", n * self.dims(), w.len())));
+            return Err(SimError::InvalidInput(format!(
+                "expected {} weights, got {}",
+                n * self.dims(),
+                w.len()
+            )));
         }
         if let Some(i) = w.iter().position(|x| !x.is_finite()) {
             return Err(SimError::InvalidInput(format!("weight {i} is {}", w[i])));
@@ -369,7 +419,9 @@ impl Dmp {
     /// The start velocity and acceleration scale with it (by 1/k and 1/k²).
     pub fn scaled_start(&self, k: f64) -> Result<DmpExecution<'_>> {
         if !(k.is_finite() && k > 0.0) {
-            return Err(SimError::InvalidInput(format!("time scale must be positive, got {k}")));
+            return Err(SimError::InvalidInput(format!(
+                "time scale must be positive, got {k}"
+            )));
         }
         let yd0: Vec<f64> = self.yd0.iter().map(|v| v / k).collect();
         let ydd0: Vec<f64> = self.ydd0.iter().map(|a| a / (k * k)).collect();
@@ -387,7 +439,11 @@ impl Dmp {
     }
 
     /// Runs the DMP open loop and samples (t, y, ẏ) at every cycle up to `duration`.
-    pub fn rollout(&self, exec: &mut DmpExecution<'_>, duration: f64) -> Vec<(f64, Vec<f64>, Vec<f64>)> {
+    pub fn rollout(
+        &self,
+        exec: &mut DmpExecution<'_>,
+        duration: f64,
+    ) -> Vec<(f64, Vec<f64>, Vec<f64>)> {
         let mut out = vec![(exec.time(), exec.y.clone(), exec.velocity())];
         let cycles = (duration / self.settings.dt_s).round() as usize;
         for _ in 0..cycles {
@@ -405,7 +461,11 @@ fn ridge_fit(psi: &[Vec<f64>], s: &[f64], f: &[f64], lambda: f64) -> Result<Vec<
     for i in 0..n {
         let sum: f64 = psi[i].iter().sum();
         for j in 0..m {
-            phi[(i, j)] = if sum > 0.0 { s[i] * psi[i][j] / sum } else { 0.0 };
+            phi[(i, j)] = if sum > 0.0 {
+                s[i] * psi[i][j] / sum
+            } else {
+                0.0
+            };
         }
     }
     let a = phi.transpose() * &phi + nalgebra::DMatrix::identity(m, m) * lambda;
@@ -439,7 +499,14 @@ impl<'a> DmpExecution<'a> {
     pub fn new(dmp: &'a Dmp, y0: &[f64], yd0: &[f64], ydd0: &[f64]) -> Self {
         let tau = dmp.tau;
         let targets = (0..dmp.dims())
-            .map(|k| Quintic::new(0.0, tau, (y0[k], yd0[k], ydd0[k]), (dmp.goal[k], dmp.goal_velocity[k], 0.0)))
+            .map(|k| {
+                Quintic::new(
+                    0.0,
+                    tau,
+                    (y0[k], yd0[k], ydd0[k]),
+                    (dmp.goal[k], dmp.goal_velocity[k], 0.0),
+                )
+            })
             .collect();
         DmpExecution {
             dmp,
@@ -495,7 +562,8 @@ impl<'a> DmpExecution<'a> {
         let end = self.end_time().max(self.t + 1e-9);
         for k in 0..self.y.len() {
             let now = self.targets[k].eval(self.t);
-            self.targets[k] = Quintic::new(self.t, end, now, (self.goal[k], self.goal_velocity[k], 0.0));
+            self.targets[k] =
+                Quintic::new(self.t, end, now, (self.goal[k], self.goal_velocity[k], 0.0));
         }
     }
 
@@ -512,8 +580,13 @@ impl<'a> DmpExecution<'a> {
         check_vec("goal velocity", gd, self.y.len())?;
         for k in 0..gd.len() {
             let den = self.dmp.goal_velocity[k] - self.start_velocity[k];
-            let scale = 1e-9 * (1.0 + self.dmp.goal_velocity[k].abs() + self.start_velocity[k].abs());
-            self.a_scale[k] = if den.abs() > scale { (gd[k] - self.start_velocity[k]) / den } else { 1.0 };
+            let scale =
+                1e-9 * (1.0 + self.dmp.goal_velocity[k].abs() + self.start_velocity[k].abs());
+            self.a_scale[k] = if den.abs() > scale {
+                (gd[k] - self.start_velocity[k]) / den
+            } else {
+                1.0
+            };
         }
         self.goal_velocity = gd.to_vec();
         self.replan();
@@ -523,7 +596,9 @@ impl<'a> DmpExecution<'a> {
     /// New duration τ; z is rescaled so that the velocity does not jump.
     pub fn set_duration(&mut self, tau: f64) -> Result<()> {
         if !(tau.is_finite() && tau > 0.0) {
-            return Err(SimError::InvalidInput(format!("duration τ must be positive, got {tau}")));
+            return Err(SimError::InvalidInput(format!(
+                "duration τ must be positive, got {tau}"
+            )));
         }
         for z in &mut self.z {
             *z *= tau / self.tau;
@@ -543,14 +618,30 @@ impl<'a> DmpExecution<'a> {
     /// Derivatives (ẏ, ż, ṡ) of the state at time t; `psi` is scratch for the activations, which
     /// all dimensions share.
     #[allow(clippy::too_many_arguments)]
-    fn derivs(&self, t: f64, y: &[f64], z: &[f64], s: f64, dy: &mut [f64], dz: &mut [f64], psi: &mut [f64]) -> f64 {
+    fn derivs(
+        &self,
+        t: f64,
+        y: &[f64],
+        z: &[f64],
+        s: f64,
+        dy: &mut [f64],
+        dz: &mut [f64],
+        psi: &mut [f64],
+    ) -> f64 {
         let st = &self.dmp.settings;
         let (az, bz, tau) = (st.alpha_z, st.beta(), self.tau);
         self.dmp.basis.normalised(s, psi);
         for k in 0..y.len() {
             let (gp, gpd, gpdd) = self.targets[k].eval(t);
-            let f: f64 = psi.iter().zip(&self.dmp.weights[k]).map(|(p, w)| p * w).sum();
-            dz[k] = (az * (bz * (gp - y[k]) + tau * gpd - z[k]) + tau * tau * gpdd + s * f * self.a_scale[k]) / tau;
+            let f: f64 = psi
+                .iter()
+                .zip(&self.dmp.weights[k])
+                .map(|(p, w)| p * w)
+                .sum();
+            dz[k] = (az * (bz * (gp - y[k]) + tau * gpd - z[k])
+                + tau * tau * gpdd
+                + s * f * self.a_scale[k])
+                / tau;
             dy[k] = z[k] / tau;
         }
         -st.alpha_s() * s / tau
@@ -561,13 +652,24 @@ impl<'a> DmpExecution<'a> {
         let st = &self.dmp.settings;
         let h = st.dt_s / st.substeps as f64;
         let d = self.y.len();
-        let mut k = [vec![0.0; d], vec![0.0; d], vec![0.0; d], vec![0.0; d], vec![0.0; d], vec![0.0; d], vec![0.0; d], vec![0.0; d]];
+        let mut k = [
+            vec![0.0; d],
+            vec![0.0; d],
+            vec![0.0; d],
+            vec![0.0; d],
+            vec![0.0; d],
+            vec![0.0; d],
+            vec![0.0; d],
+            vec![0.0; d],
+        ];
         let mut psi = vec![0.0; self.dmp.settings.n_weights];
         for _ in 0..st.substeps {
             match st.integrator {
                 Integrator::Euler => {
                     let (dy, dz) = k.split_at_mut(1);
-                    let ds = self.derivs(self.t, &self.y, &self.z, self.s, &mut dy[0], &mut dz[0], &mut psi);
+                    let ds = self.derivs(
+                        self.t, &self.y, &self.z, self.s, &mut dy[0], &mut dz[0], &mut psi,
+                    );
                     for i in 0..d {
                         self.y[i] += h * dy[0][i];
                         self.z[i] += h * dz[0][i];
@@ -580,16 +682,34 @@ impl<'a> DmpExecution<'a> {
                     let ks1 = self.derivs(t0, &y0, &z0, s0, ky1, kz1, &mut psi);
                     let ya: Vec<f64> = (0..d).map(|i| y0[i] + 0.5 * h * ky1[i]).collect();
                     let za: Vec<f64> = (0..d).map(|i| z0[i] + 0.5 * h * kz1[i]).collect();
-                    let ks2 = self.derivs(t0 + 0.5 * h, &ya, &za, s0 + 0.5 * h * ks1, ky2, kz2, &mut psi);
+                    let ks2 = self.derivs(
+                        t0 + 0.5 * h,
+                        &ya,
+                        &za,
+                        s0 + 0.5 * h * ks1,
+                        ky2,
+                        kz2,
+                        &mut psi,
+                    );
                     let yb: Vec<f64> = (0..d).map(|i| y0[i] + 0.5 * h * ky2[i]).collect();
                     let zb: Vec<f64> = (0..d).map(|i| z0[i] + 0.5 * h * kz2[i]).collect();
-                    let ks3 = self.derivs(t0 + 0.5 * h, &yb, &zb, s0 + 0.5 * h * ks2, ky3, kz3, &mut psi);
+                    let ks3 = self.derivs(
+                        t0 + 0.5 * h,
+                        &yb,
+                        &zb,
+                        s0 + 0.5 * h * ks2,
+                        ky3,
+                        kz3,
+                        &mut psi,
+                    );
                     let yc: Vec<f64> = (0..d).map(|i| y0[i] + h * ky3[i]).collect();
                     let zc: Vec<f64> = (0..d).map(|i| z0[i] + h * kz3[i]).collect();
                     let ks4 = self.derivs(t0 + h, &yc, &zc, s0 + h * ks3, ky4, kz4, &mut psi);
                     for i in 0..d {
-                        self.y[i] = y0[i] + h / 6.0 * (ky1[i] + 2.0 * ky2[i] + 2.0 * ky3[i] + ky4[i]);
-                        self.z[i] = z0[i] + h / 6.0 * (kz1[i] + 2.0 * kz2[i] + 2.0 * kz3[i] + kz4[i]);
+                        self.y[i] =
+                            y0[i] + h / 6.0 * (ky1[i] + 2.0 * ky2[i] + 2.0 * ky3[i] + ky4[i]);
+                        self.z[i] =
+                            z0[i] + h / 6.0 * (kz1[i] + 2.0 * kz2[i] + 2.0 * kz3[i] + kz4[i]);
                     }
                     self.s = s0 + h / 6.0 * (ks1 + 2.0 * ks2 + 2.0 * ks3 + ks4);
                 }
@@ -601,7 +721,10 @@ impl<'a> DmpExecution<'a> {
 
 fn check_vec(name: &str, v: &[f64], d: usize) -> Result<()> {
     if v.len() != d {
-        return Err(SimError::InvalidInput(format!("{name} has {} values, expected {d}", v.len())));
+        return Err(SimError::InvalidInput(format!(
+            "{name} has {} values, expected {d}",
+            v.len()
+        )));
     }
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
         return Err(SimError::InvalidInput(format!("{name}[{i}] is {}", v[i])));

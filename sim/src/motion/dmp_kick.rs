@@ -35,47 +35,78 @@ impl DmpKick {
     pub fn new(file: DmpKickFile) -> Result<Self> {
         let dmp = &file.dmp;
         if dmp.dims() != 3 {
-            return Err(SimError::InvalidInput(format!("a kick DMP needs 3 dimensions, got {}", dmp.dims())));
+            return Err(SimError::InvalidInput(format!(
+                "a kick DMP needs 3 dimensions, got {}",
+                dmp.dims()
+            )));
         }
         dmp.settings.validate()?;
         if dmp.flat_weights().iter().any(|w| !w.is_finite()) {
-            return Err(SimError::InvalidInput("kick DMP weights must be finite".into()));
+            return Err(SimError::InvalidInput(
+                "kick DMP weights must be finite".into(),
+            ));
         }
         let mut e = dmp.start();
         let r = dmp.rollout(&mut e, dmp.tau);
-        let samples = r.iter().map(|s| Vector3::new(s.1[0], s.1[1], s.1[2])).collect::<Vec<_>>();
+        let samples = r
+            .iter()
+            .map(|s| Vector3::new(s.1[0], s.1[1], s.1[2]))
+            .collect::<Vec<_>>();
         if samples.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
-            return Err(SimError::InvalidInput("the kick DMP's rollout is not finite".into()));
+            return Err(SimError::InvalidInput(
+                "the kick DMP's rollout is not finite".into(),
+            ));
         }
-        Ok(DmpKick { dt: dmp.settings.dt_s, samples, file })
+        Ok(DmpKick {
+            dt: dmp.settings.dt_s,
+            samples,
+            file,
+        })
     }
 
     /// Imitates a Bézier kick (its foot offsets sampled at the DMP's cycle).
     pub fn imitate(kick: &BezierKick, settings: &DmpSettings) -> Result<Self> {
         let n = (kick.duration() / settings.dt_s).round() as usize;
         let (p0, _) = kick.sample(0.0);
-        let mut demo = Demonstration { yd: Some(Vec::new()), ..Default::default() };
+        let mut demo = Demonstration {
+            yd: Some(Vec::new()),
+            ..Default::default()
+        };
         for k in 0..=n {
             let t = k as f64 * settings.dt_s;
             let (p, v) = kick.sample(t);
             demo.t.push(t);
             demo.y.push((p - p0).iter().copied().collect());
-            demo.yd.as_mut().expect("set").push(v.iter().copied().collect());
+            demo.yd
+                .as_mut()
+                .expect("set")
+                .push(v.iter().copied().collect());
         }
         let dmp = Dmp::imitate(&demo, settings)?;
-        Self::new(DmpKickFile { name: format!("{}_dmp", kick.spec.name), source: format!("imitation of {}", kick.spec.name), dmp })
+        Self::new(DmpKickFile {
+            name: format!("{}_dmp", kick.spec.name),
+            source: format!("imitation of {}", kick.spec.name),
+            dmp,
+        })
     }
 
     /// Reads a DMP kick file.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io { path: path.into(), source })?;
-        let f: DmpKickFile = toml::from_str(&text).map_err(|e| SimError::ConfigParse { file: path.display().to_string(), message: e.to_string() })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.into(),
+            source,
+        })?;
+        let f: DmpKickFile = toml::from_str(&text).map_err(|e| SimError::ConfigParse {
+            file: path.display().to_string(),
+            message: e.to_string(),
+        })?;
         Self::new(f)
     }
 
     /// The kick file's TOML text.
     pub fn to_toml(&self) -> Result<String> {
-        toml::to_string(&self.file).map_err(|e| SimError::InvalidInput(format!("cannot write the kick file: {e}")))
+        toml::to_string(&self.file)
+            .map_err(|e| SimError::InvalidInput(format!("cannot write the kick file: {e}")))
     }
 }
 
@@ -97,8 +128,20 @@ mod tests {
 
     #[test]
     fn the_imitated_kick_follows_the_bezier_kick_and_round_trips_through_its_file() {
-        let bez = BezierKick::from_toml_str(include_str!("../../../configs/kicks/sim_forward.toml"), "sim_forward").unwrap();
-        let k = DmpKick::imitate(&bez, &DmpSettings { n_weights: 60, final_phase: 0.1, ..Default::default() }).unwrap();
+        let bez = BezierKick::from_toml_str(
+            include_str!("../../../configs/kicks/sim_forward.toml"),
+            "sim_forward",
+        )
+        .unwrap();
+        let k = DmpKick::imitate(
+            &bez,
+            &DmpSettings {
+                n_weights: 60,
+                final_phase: 0.1,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let mut worst: f64 = 0.0;
         for i in 0..=180 {
             let t = i as f64 * 0.01;

@@ -85,11 +85,11 @@ impl Default for KickSettings {
             shift_s: 1.0,
             hold_s: 0.3,
             return_s: 1.0,
-            support_zmp: [0.02, 0.0],
+            support_zmp: [0.015, 0.0],
             lowering_m: 0.04,
             balance: true,
             controller: PreviewForm::Kajita,
-            feedback_gain: 0.3,
+            feedback_gain: 0.1,
             feedback_filter: 0.1,
             motors: BTreeMap::new(),
             estimator: ZmpEstimatorConfig::default(),
@@ -133,11 +133,27 @@ pub struct KickEngine<'a> {
 impl<'a> KickEngine<'a> {
     /// Plans a kick with `kick` as the kicking leg, starting from the stand pose `stand` and
     /// the measured angles `measured`.
-    pub fn new(kin: &'a Kinematics, traj: &'a dyn KickTrajectory, kick: Side, stand: &JointArray, measured: &JointArray, settings: KickSettings) -> Result<Self> {
-        if !(settings.shift_s > 0.0 && settings.hold_s >= 0.0 && settings.return_s > 0.0) || !traj.duration().is_finite() || traj.duration() <= 0.0 {
-            return Err(SimError::InvalidInput("kick timing must be positive".into()));
+    pub fn new(
+        kin: &'a Kinematics,
+        traj: &'a dyn KickTrajectory,
+        kick: Side,
+        stand: &JointArray,
+        measured: &JointArray,
+        settings: KickSettings,
+    ) -> Result<Self> {
+        if !(settings.shift_s > 0.0 && settings.hold_s >= 0.0 && settings.return_s > 0.0)
+            || !traj.duration().is_finite()
+            || traj.duration() <= 0.0
+        {
+            return Err(SimError::InvalidInput(
+                "kick timing must be positive".into(),
+            ));
         }
-        let support = if kick == Side::Right { Side::Left } else { Side::Right };
+        let support = if kick == Side::Right {
+            Side::Left
+        } else {
+            Side::Right
+        };
         let mirror = if kick == Side::Right { 1.0 } else { -1.0 };
         let a_support = kin.ankle_pose(stand, support);
         let a_kick = kin.ankle_pose(stand, kick);
@@ -154,7 +170,11 @@ impl<'a> KickEngine<'a> {
             .map(|k| {
                 let t = k as f64 * dt;
                 let back = t_kick + traj.duration();
-                let s = if t < back { smooth(t / settings.shift_s) } else { 1.0 - smooth((t - back) / settings.return_s) };
+                let s = if t < back {
+                    smooth(t / settings.shift_s)
+                } else {
+                    1.0 - smooth((t - back) / settings.return_s)
+                };
                 mid + (target - mid) * s
             })
             .collect();
@@ -163,12 +183,19 @@ impl<'a> KickEngine<'a> {
             PreviewForm::Kajita => PreviewGains::kajita(z_c, dt, 9.81, 1.0, 0.0, 1e-6, 50)?,
             PreviewForm::Czarnetzki => PreviewGains::czarnetzki(z_c, dt, 9.81, 0.1, 0.1, 0.1, 50)?,
         };
-        let mut preview = [PreviewController::new(g.clone(), mid.x), PreviewController::new(g, mid.y)];
+        let mut preview = [
+            PreviewController::new(g.clone(), mid.x),
+            PreviewController::new(g, mid.y),
+        ];
         if settings.controller == PreviewForm::Czarnetzki {
             preview[0].x = Vector3::new(mid.x, 0.0, mid.x);
             preview[1].x = Vector3::new(mid.y, 0.0, mid.y);
         }
-        let estimator = ZmpEstimator::new(settings.estimator.clone(), settings.motors.clone(), measured);
+        let estimator = ZmpEstimator::new(
+            settings.estimator.clone(),
+            settings.motors.clone(),
+            measured,
+        );
         Ok(KickEngine {
             kin,
             traj,
@@ -214,21 +241,40 @@ impl<'a> KickEngine<'a> {
     }
 
     /// The next joint commands, from the last commands sent and the sensor readings.
-    pub fn step(&mut self, last_command: &JointArray, measured: &JointArray, torso_rp: (f64, f64), accel: &Vector3<f64>) -> Result<JointArray> {
+    pub fn step(
+        &mut self,
+        last_command: &JointArray,
+        measured: &JointArray,
+        torso_rp: (f64, f64),
+        accel: &Vector3<f64>,
+    ) -> Result<JointArray> {
         let k = self.cycle;
         let t = k as f64 * 0.01;
-        let zmp = self.estimator.update(self.kin, self.support, last_command, measured, torso_rp, (0.0, 0.0), accel);
+        let zmp = self.estimator.update(
+            self.kin,
+            self.support,
+            last_command,
+            measured,
+            torso_rp,
+            (0.0, 0.0),
+            accel,
+        );
         let r = &self.reference;
         let last = r.len() - 1;
-        let window = |axis: usize| -> Vec<f64> { (k..k + 51).map(|i| r[i.min(last)][axis]).collect() };
+        let window =
+            |axis: usize| -> Vec<f64> { (k..k + 51).map(|i| r[i.min(last)][axis]).collect() };
         let com_target = if self.settings.balance {
             // preview control on the cart-table model gives the COM motion that makes the ZMP
             // follow its reference; the estimated ZMP's deviation from the model's ZMP then
             // shifts the COM target (low-passed), moving the COM towards where the ZMP drifts
             let model_zmp = Vector2::new(self.preview[0].zmp(), self.preview[1].zmp());
-            let c = Vector2::new(self.preview[0].step(None, &window(0)), self.preview[1].step(None, &window(1)));
+            let c = Vector2::new(
+                self.preview[0].step(None, &window(0)),
+                self.preview[1].step(None, &window(1)),
+            );
             let a = self.settings.feedback_filter;
-            self.feedback = self.feedback * (1.0 - a) + (zmp - model_zmp) * (a * self.settings.feedback_gain);
+            self.feedback =
+                self.feedback * (1.0 - a) + (zmp - model_zmp) * (a * self.settings.feedback_gain);
             c + self.feedback
         } else {
             r[(k + 1).min(last)]
@@ -237,7 +283,11 @@ impl<'a> KickEngine<'a> {
         self.last_com_target = com_target;
         // torso height: down during the shift, back up during the return
         let back = self.t_kick + self.traj.duration();
-        let s = if t < back { smooth(t / self.settings.shift_s) } else { 1.0 - smooth((t - back) / self.settings.return_s) };
+        let s = if t < back {
+            smooth(t / self.settings.shift_s)
+        } else {
+            1.0 - smooth((t - back) / self.settings.return_s)
+        };
         self.torso.z = self.torso_z0 - self.settings.lowering_m * s;
         // kick foot
         let tk = (t - self.t_kick).clamp(0.0, self.traj.duration());
@@ -249,9 +299,16 @@ impl<'a> KickEngine<'a> {
         let mut q = self.stand;
         let mut clamped = false;
         for _ in 0..4 {
-            let support_in_torso = Isometry3::translation(-self.torso.x, -self.torso.y, -self.torso.z);
-            let kick_in_torso = Isometry3::translation(kick_pos.x - self.torso.x, kick_pos.y - self.torso.y, kick_pos.z - self.torso.z);
-            let (qs, cs) = self.kin.leg_ik_clamped(self.support, &support_in_torso, 0.0)?;
+            let support_in_torso =
+                Isometry3::translation(-self.torso.x, -self.torso.y, -self.torso.z);
+            let kick_in_torso = Isometry3::translation(
+                kick_pos.x - self.torso.x,
+                kick_pos.y - self.torso.y,
+                kick_pos.z - self.torso.z,
+            );
+            let (qs, cs) = self
+                .kin
+                .leg_ik_clamped(self.support, &support_in_torso, 0.0)?;
             let (qk, ck) = self.kin.leg_ik_clamped(self.kick, &kick_in_torso, 0.0)?;
             clamped = cs || ck;
             Kinematics::set_leg(&mut q, self.support, &qs);

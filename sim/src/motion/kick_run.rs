@@ -1,12 +1,15 @@
 //! Running a kick on the simulated robot and measuring it.
 
 use super::kick_engine::{KickEngine, KickSettings, KickTrajectory};
-use crate::balance::zmp::{centre_of_pressure, distance_outside};
+use crate::balance::zmp::{
+    centre_of_pressure, convex_hull, distance_outside_polygon, ZmpEstimator, ZmpEstimatorConfig,
+};
 use crate::error::Result;
 use crate::kinematics::{Kinematics, Side};
 use crate::world::World;
 use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 /// What one kick did.
@@ -30,13 +33,29 @@ pub struct KickOutcome {
     pub ball_speed_m_s: f64,
     /// Whether the foot touched the ball.
     pub hit: bool,
-    /// RMS difference of estimated and true ZMP while the robot is on one foot, m.
+    /// RMS difference of estimated and true ZMP while the robot is on one foot, m: the
+    /// estimate the engine balances with (motor-model angles when the settings have motor
+    /// parameters, as in the paper).
     pub zmp_estimate_rms_m: f64,
+    /// The same for a shadow estimator fed with the motor model's angles, m.
+    pub zmp_estimate_rms_model_m: f64,
+    /// The same for a shadow estimator fed with the measured (delayed) angles, m.
+    pub zmp_estimate_rms_measured_m: f64,
+    /// RMS horizontal error of the shadow estimators' COM against the simulated COM while on
+    /// one foot (model, measured), m.
+    pub com_estimate_rms_m: [f64; 2],
     /// Simulated seconds.
     pub sim_seconds: f64,
 }
 
 const SOLE_HALF: (f64, f64) = (0.075, 0.0444);
+/// A sole carrying less than this normal force does not count as support, N.
+const LOAD_THRESHOLD_N: f64 = 1.0;
+
+fn sole_corners() -> [Vector2<f64>; 4] {
+    [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+        .map(|(x, y)| Vector2::new(x * SOLE_HALF.0, y * SOLE_HALF.1))
+}
 
 fn in_sole_frame(world: &World, side: Side, p: &Vector3<f64>) -> Vector2<f64> {
     let i = if side == Side::Left { 0 } else { 1 };
@@ -58,7 +77,33 @@ pub fn run_kick(
 ) -> Result<KickOutcome> {
     let stand = *world.stand_pose();
     let ball0 = world.ball_position();
-    let mut engine = KickEngine::new(kin, traj, kick, &stand, &world.sensors().joint_angles, settings)?;
+    // shadow estimators for the motor-model vs measured-angles comparison (they do not steer)
+    let motors = if settings.motors.is_empty() {
+        crate::motor::model::default_motor_params()
+    } else {
+        settings.motors.clone()
+    };
+    let q0 = world.sensors().joint_angles;
+    let mut shadows = [
+        ZmpEstimator::new(
+            ZmpEstimatorConfig {
+                use_motor_model: true,
+                ..settings.estimator.clone()
+            },
+            motors,
+            &q0,
+        ),
+        ZmpEstimator::new(
+            ZmpEstimatorConfig {
+                use_motor_model: false,
+                ..settings.estimator.clone()
+            },
+            BTreeMap::new(),
+            &q0,
+        ),
+    ];
+    let (mut sq_shadow, mut sq_com) = ([0.0f64; 2], [0.0f64; 2]);
+    let mut engine = KickEngine::new(kin, traj, kick, &stand, &q0, settings)?;
     let support = engine.support();
     let mut cmd = stand;
     let (mut max_out, mut max_tilt, mut ball_speed) = (0.0f64, 0.0f64, 0.0f64);
@@ -66,14 +111,31 @@ pub fn run_kick(
     let mut hit = false;
     let (mut sq, mut nsq) = (0.0, 0usize);
     if let Some(t) = trace.as_deref_mut() {
-        t.push_str("time_s,zmp_ref_x,zmp_ref_y,zmp_est_x,zmp_est_y,zmp_true_x,zmp_true_y,com_target_x,com_target_y,kick_foot_x,kick_foot_y,kick_foot_z,ball_x,ball_y,ball_z,torso_tilt_deg,single_support,kick_sole_x,kick_sole_y,kick_sole_z\n");
+        t.push_str("time_s,zmp_ref_x,zmp_ref_y,zmp_est_x,zmp_est_y,zmp_true_x,zmp_true_y,com_target_x,com_target_y,kick_foot_x,kick_foot_y,kick_foot_z,ball_x,ball_y,ball_z,torso_tilt_deg,single_support,kick_sole_x,kick_sole_y,kick_sole_z,torso_roll_deg,torso_pitch_deg,zmp_outside_m\n");
     }
     let t_end = engine.duration() + max_roll_s;
     while world.time() < t_end {
         let kicking = !engine.done();
         if kicking {
             let s = world.sensors().clone();
-            cmd = engine.step(&cmd, &s.joint_angles, (s.torso_rpy.x, s.torso_rpy.y), &s.torso_accel_world)?;
+            let last = cmd;
+            cmd = engine.step(
+                &cmd,
+                &s.joint_angles,
+                (s.torso_rpy.x, s.torso_rpy.y),
+                &s.torso_accel_world,
+            )?;
+            for e in shadows.iter_mut() {
+                e.update(
+                    kin,
+                    support,
+                    &last,
+                    &s.joint_angles,
+                    (s.torso_rpy.x, s.torso_rpy.y),
+                    (0.0, 0.0),
+                    &s.torso_accel_world,
+                );
+            }
         } else {
             cmd = stand;
         }
@@ -90,32 +152,54 @@ pub fn run_kick(
         if fell.is_none() {
             fell = world.fallen().map(|f| f.to_string());
         }
-        // true ZMP: centre of pressure of the sole contacts, in the support sole's frame
-        let contacts = world.foot_contacts();
-        let single = !contacts[if kick == Side::Left { 0 } else { 1 }];
-        let cop = centre_of_pressure(&world.sole_contact_forces());
+        // true ZMP: centre of pressure of the sole contacts, in the support sole's frame; the
+        // support polygon is the hull of the soles that carry load
+        let forces = world.sole_contact_forces();
+        let ki = if kick == Side::Left { 0 } else { 1 };
+        let kick_load: f64 = forces[ki].iter().map(|f| f.1).sum();
+        let single = kick_load <= LOAD_THRESHOLD_N;
+        let all: Vec<_> = forces.iter().flatten().copied().collect();
+        let cop = centre_of_pressure(&all);
         let est = engine.estimated_zmp();
         let mut true_zmp = Vector2::new(f64::NAN, f64::NAN);
+        let mut row_out = f64::NAN;
         if let Some(c) = cop {
             let p = in_sole_frame(world, support, &c);
             true_zmp = p;
-            let out = if single {
-                distance_outside(&p, (-SOLE_HALF.0, SOLE_HALF.0), (-SOLE_HALF.1, SOLE_HALF.1))
-            } else {
-                // both feet down: the support polygon spans both soles; use their bounding box
-                let q = in_sole_frame(world, support, &c);
-                let other = in_sole_frame(world, support, &world.sole_poses()[if kick == Side::Left { 0 } else { 1 }].translation.vector);
-                let (x0, x1) = (-SOLE_HALF.0.max(SOLE_HALF.0 - other.x), SOLE_HALF.0.max(other.x + SOLE_HALF.0));
-                let (y0, y1) = ((-SOLE_HALF.1).min(other.y - SOLE_HALF.1), SOLE_HALF.1.max(other.y + SOLE_HALF.1));
-                distance_outside(&q, (x0.min(-SOLE_HALF.0), x1), (y0, y1))
-            };
+            let mut corners: Vec<Vector2<f64>> = sole_corners().to_vec();
+            if !single {
+                let kick_sole = world.sole_poses()[ki];
+                let support_sole = world.sole_poses()[1 - ki];
+                let rel = support_sole.inverse() * kick_sole;
+                corners.extend(
+                    sole_corners()
+                        .iter()
+                        .map(|q| (rel * nalgebra::Point3::new(q.x, q.y, 0.0)).xy().coords),
+                );
+            }
+            let out = distance_outside_polygon(&p, &convex_hull(&corners));
+            row_out = out;
             if kicking {
                 max_out = max_out.max(out);
             }
             if kicking && single {
                 // the estimate lives in the support ankle frame; the sole box centre sits 25 mm ahead
-                let e = Vector2::new(est.x - 0.025, est.y - if support == Side::Left { 0.0056 } else { -0.0056 });
-                sq += (e - p).norm_squared();
+                let to_sole = |v: Vector2<f64>| {
+                    Vector2::new(
+                        v.x - 0.025,
+                        v.y - if support == Side::Left {
+                            0.0056
+                        } else {
+                            -0.0056
+                        },
+                    )
+                };
+                sq += (to_sole(est) - p).norm_squared();
+                let com_true = in_sole_frame(world, support, &world.com());
+                for (i, e) in shadows.iter().enumerate() {
+                    sq_shadow[i] += (to_sole(e.zmp) - p).norm_squared();
+                    sq_com[i] += (to_sole(e.com.xy()) - com_true).norm_squared();
+                }
                 nsq += 1;
             }
         }
@@ -124,12 +208,15 @@ pub fn run_kick(
             let r = engine.last_reference;
             let ct = engine.last_com_target;
             let kf = engine.last_kick_foot;
-            let ks = world.sole_poses()[if kick == Side::Left { 0 } else { 1 }].translation.vector;
+            let ks = world.sole_poses()[if kick == Side::Left { 0 } else { 1 }]
+                .translation
+                .vector;
             let _ = writeln!(
                 t,
-                "{:.2},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.3},{},{:.4},{:.4},{:.4}",
+                "{:.2},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.3},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.5}",
                 world.time(), r.x, r.y, est.x, est.y, true_zmp.x, true_zmp.y, ct.x, ct.y, kf.x, kf.y, kf.z, b.x, b.y, b.z,
-                world.torso_tilt().to_degrees(), single as u8, ks.x, ks.y, ks.z
+                world.torso_tilt().to_degrees(), single as u8, ks.x, ks.y, ks.z,
+                world.sensors().torso_rpy.x.to_degrees(), world.sensors().torso_rpy.y.to_degrees(), row_out
             );
         }
         if !kicking && world.ball_rest().is_some() {
@@ -139,6 +226,13 @@ pub fn run_kick(
             break;
         }
     }
+    let rms = |s: f64| {
+        if nsq > 0 {
+            (s / nsq as f64).sqrt()
+        } else {
+            f64::NAN
+        }
+    };
     let rest = world.ball_rest().map_or(world.ball_position(), |r| r.0);
     let d = rest - ball0;
     Ok(KickOutcome {
@@ -151,7 +245,10 @@ pub fn run_kick(
         max_torso_tilt_deg: max_tilt,
         ball_speed_m_s: ball_speed,
         hit,
-        zmp_estimate_rms_m: if nsq > 0 { (sq / nsq as f64).sqrt() } else { f64::NAN },
+        zmp_estimate_rms_m: rms(sq),
+        zmp_estimate_rms_model_m: rms(sq_shadow[0]),
+        zmp_estimate_rms_measured_m: rms(sq_shadow[1]),
+        com_estimate_rms_m: [rms(sq_com[0]), rms(sq_com[1])],
         sim_seconds: world.time(),
     })
 }

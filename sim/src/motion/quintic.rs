@@ -12,14 +12,25 @@ pub struct Quintic {
 
 impl Quintic {
     /// The polynomial from (p0, v0, a0) at t0 to (p1, v1, a1) at t1 (t1 > t0).
-    pub fn new(t0: f64, t1: f64, (p0, v0, a0): (f64, f64, f64), (p1, v1, a1): (f64, f64, f64)) -> Self {
+    pub fn new(
+        t0: f64,
+        t1: f64,
+        (p0, v0, a0): (f64, f64, f64),
+        (p1, v1, a1): (f64, f64, f64),
+    ) -> Self {
         let t = t1 - t0;
         let (t2, t3, t4, t5) = (t * t, t * t * t, t * t * t * t, t * t * t * t * t);
         // closed form of the boundary-value problem in local time
-        let c3 = (20.0 * (p1 - p0) - (8.0 * v1 + 12.0 * v0) * t - (3.0 * a0 - a1) * t2) / (2.0 * t3);
-        let c4 = (30.0 * (p0 - p1) + (14.0 * v1 + 16.0 * v0) * t + (3.0 * a0 - 2.0 * a1) * t2) / (2.0 * t4);
+        let c3 =
+            (20.0 * (p1 - p0) - (8.0 * v1 + 12.0 * v0) * t - (3.0 * a0 - a1) * t2) / (2.0 * t3);
+        let c4 = (30.0 * (p0 - p1) + (14.0 * v1 + 16.0 * v0) * t + (3.0 * a0 - 2.0 * a1) * t2)
+            / (2.0 * t4);
         let c5 = (12.0 * (p1 - p0) - 6.0 * (v1 + v0) * t - (a0 - a1) * t2) / (2.0 * t5);
-        Quintic { c: [p0, v0, 0.5 * a0, c3, c4, c5], t0, t1 }
+        Quintic {
+            c: [p0, v0, 0.5 * a0, c3, c4, c5],
+            t0,
+            t1,
+        }
     }
 
     /// End time.
@@ -30,7 +41,8 @@ impl Quintic {
     fn eval_local(&self, tau: f64) -> (f64, f64, f64) {
         let c = &self.c;
         let p = c[0] + tau * (c[1] + tau * (c[2] + tau * (c[3] + tau * (c[4] + tau * c[5]))));
-        let v = c[1] + tau * (2.0 * c[2] + tau * (3.0 * c[3] + tau * (4.0 * c[4] + tau * 5.0 * c[5])));
+        let v =
+            c[1] + tau * (2.0 * c[2] + tau * (3.0 * c[3] + tau * (4.0 * c[4] + tau * 5.0 * c[5])));
         let a = 2.0 * c[2] + tau * (6.0 * c[3] + tau * (12.0 * c[4] + tau * 20.0 * c[5]));
         (p, v, a)
     }

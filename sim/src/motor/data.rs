@@ -38,13 +38,30 @@ pub struct Recording {
 impl Recording {
     /// Parses the CSV text; errors name the file, line and column.
     pub fn parse(text: &str, file: &str) -> Result<Recording> {
-        let err = |line: usize, reason: String| SimError::Data { file: file.into(), line, reason };
-        let mut rdr = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(text.as_bytes());
-        let header: Vec<String> = rdr.headers().map_err(|e| err(1, e.to_string()))?.iter().map(str::to_string).collect();
+        let err = |line: usize, reason: String| SimError::Data {
+            file: file.into(),
+            line,
+            reason,
+        };
+        let mut rdr = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let header: Vec<String> = rdr
+            .headers()
+            .map_err(|e| err(1, e.to_string()))?
+            .iter()
+            .map(str::to_string)
+            .collect();
         let col = |name: &str| -> Result<usize> {
             header.iter().position(|h| h == name).ok_or_else(|| err(1, format!("missing column `{name}` (need trial,time_s,joint,command_rad,measured_rad)")))
         };
-        let (ct, cs, cj, cc, cm) = (col("trial")?, col("time_s")?, col("joint")?, col("command_rad")?, col("measured_rad")?);
+        let (ct, cs, cj, cc, cm) = (
+            col("trial")?,
+            col("time_s")?,
+            col("joint")?,
+            col("command_rad")?,
+            col("measured_rad")?,
+        );
         let mut trials: Vec<Trial> = Vec::new();
         let mut index: BTreeMap<u64, usize> = BTreeMap::new();
         // per (trial, joint): the times seen, to check monotonic time
@@ -52,20 +69,31 @@ impl Recording {
         for (i, rec) in rdr.records().enumerate() {
             let line = i + 2;
             let rec = rec.map_err(|e| err(line, e.to_string()))?;
-            let field = |c: usize, name: &str| -> Result<&str> { rec.get(c).ok_or_else(|| err(line, format!("column `{name}` is missing"))) };
+            let field = |c: usize, name: &str| -> Result<&str> {
+                rec.get(c)
+                    .ok_or_else(|| err(line, format!("column `{name}` is missing")))
+            };
             let num = |c: usize, name: &str| -> Result<f64> {
                 let s = field(c, name)?;
-                let v: f64 = s.parse().map_err(|_| err(line, format!("column `{name}`: `{s}` is not a number")))?;
+                let v: f64 = s
+                    .parse()
+                    .map_err(|_| err(line, format!("column `{name}`: `{s}` is not a number")))?;
                 if !v.is_finite() {
                     return Err(err(line, format!("column `{name}` is {v}")));
                 }
                 Ok(v)
             };
             let trial_s = field(ct, "trial")?;
-            let trial: u64 = trial_s.parse().map_err(|_| err(line, format!("column `trial`: `{trial_s}` is not a trial number")))?;
+            let trial: u64 = trial_s.parse().map_err(|_| {
+                err(
+                    line,
+                    format!("column `trial`: `{trial_s}` is not a trial number"),
+                )
+            })?;
             let t = num(cs, "time_s")?;
             let name = field(cj, "joint")?;
-            let joint = Joint::from_name(name).ok_or_else(|| err(line, format!("column `joint`: unknown joint `{name}`")))?;
+            let joint = Joint::from_name(name)
+                .ok_or_else(|| err(line, format!("column `joint`: unknown joint `{name}`")))?;
             let (c, m) = (num(cc, "command_rad")?, num(cm, "measured_rad")?);
             let ts = times.entry((trial, joint)).or_default();
             if let Some(prev) = ts.last() {
@@ -75,7 +103,10 @@ impl Recording {
             }
             ts.push(t);
             let ti = *index.entry(trial).or_insert_with(|| {
-                trials.push(Trial { id: trial, ..Default::default() });
+                trials.push(Trial {
+                    id: trial,
+                    ..Default::default()
+                });
                 trials.len() - 1
             });
             let tr = &mut trials[ti];
@@ -85,13 +116,28 @@ impl Recording {
             if s.command.len() > tr.time.len() {
                 tr.time.push(t);
             } else if (tr.time[s.command.len() - 1] - t).abs() > 1e-6 {
-                return Err(err(line, format!("column `time_s`: {t} is off the trial's time grid ({} expected)", tr.time[s.command.len() - 1])));
+                return Err(err(
+                    line,
+                    format!(
+                        "column `time_s`: {t} is off the trial's time grid ({} expected)",
+                        tr.time[s.command.len() - 1]
+                    ),
+                ));
             }
         }
         for tr in &trials {
             for (j, s) in &tr.joints {
                 if s.command.len() != tr.time.len() {
-                    return Err(err(0, format!("trial {}: {} has {} samples, the trial has {}", tr.id, j.name(), s.command.len(), tr.time.len())));
+                    return Err(err(
+                        0,
+                        format!(
+                            "trial {}: {} has {} samples, the trial has {}",
+                            tr.id,
+                            j.name(),
+                            s.command.len(),
+                            tr.time.len()
+                        ),
+                    ));
                 }
             }
         }
@@ -103,7 +149,10 @@ impl Recording {
 
     /// Reads a recording file.
     pub fn read(path: &Path) -> Result<Recording> {
-        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| SimError::Io {
+            path: path.into(),
+            source,
+        })?;
         Self::parse(&text, &path.display().to_string())
     }
 
@@ -113,7 +162,15 @@ impl Recording {
         for tr in &self.trials {
             for (k, t) in tr.time.iter().enumerate() {
                 for (j, series) in &tr.joints {
-                    let _ = writeln!(s, "{},{:.3},{},{:.9},{:.9}", tr.id, t, j.name(), series.command[k], series.measured[k]);
+                    let _ = writeln!(
+                        s,
+                        "{},{:.3},{},{:.9},{:.9}",
+                        tr.id,
+                        t,
+                        j.name(),
+                        series.command[k],
+                        series.measured[k]
+                    );
                 }
             }
         }
@@ -122,7 +179,11 @@ impl Recording {
 
     /// Every joint that appears.
     pub fn joints(&self) -> Vec<Joint> {
-        let mut v: Vec<Joint> = self.trials.iter().flat_map(|t| t.joints.keys().copied()).collect();
+        let mut v: Vec<Joint> = self
+            .trials
+            .iter()
+            .flat_map(|t| t.joints.keys().copied())
+            .collect();
         v.sort();
         v.dedup();
         v
@@ -146,14 +207,29 @@ mod tests {
     #[test]
     fn errors_name_line_and_column() {
         let cases = [
-            (GOOD.replace("measured_rad", "meas"), "line 1", "measured_rad"),
-            (GOOD.replace("0,0.01,LKneePitch", "0,0.01,LKnee"), "line 3", "unknown joint"),
-            (GOOD.replace("0,0.01,LKneePitch,0.2", "0,0.00,LKneePitch,0.2"), "line 3", "does not increase"),
+            (
+                GOOD.replace("measured_rad", "meas"),
+                "line 1",
+                "measured_rad",
+            ),
+            (
+                GOOD.replace("0,0.01,LKneePitch", "0,0.01,LKnee"),
+                "line 3",
+                "unknown joint",
+            ),
+            (
+                GOOD.replace("0,0.01,LKneePitch,0.2", "0,0.00,LKneePitch,0.2"),
+                "line 3",
+                "does not increase",
+            ),
             (GOOD.replace("0.2,0.1", "NaN,0.1"), "line 3", "command_rad"),
         ];
         for (text, line, what) in cases {
             let e = Recording::parse(&text, "x.csv").unwrap_err().to_string();
-            assert!(e.contains("x.csv") && e.contains(line) && e.contains(what), "{e}");
+            assert!(
+                e.contains("x.csv") && e.contains(line) && e.contains(what),
+                "{e}"
+            );
         }
     }
 }

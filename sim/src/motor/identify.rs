@@ -17,12 +17,19 @@ use std::collections::BTreeMap;
 
 /// The leg motors (RHipYawPitch is driven by LHipYawPitch's motor).
 pub fn leg_motors() -> Vec<Joint> {
-    Joint::LEGS.iter().copied().filter(|j| *j != Joint::RHipYawPitch).collect()
+    Joint::LEGS
+        .iter()
+        .copied()
+        .filter(|j| *j != Joint::RHipYawPitch)
+        .collect()
 }
 
 fn record(world: &mut World, joints: &[Joint], commands: &[JointArray], id: u64) -> Result<Trial> {
     let dt = world.config().physics.control_dt_s;
-    let mut tr = Trial { id, ..Default::default() };
+    let mut tr = Trial {
+        id,
+        ..Default::default()
+    };
     for j in joints {
         tr.joints.insert(*j, Series::default());
     }
@@ -52,7 +59,12 @@ fn step_target(world: &World, j: Joint, from: f64, delta: f64) -> f64 {
 /// The delay experiment on the simulated robot, hung on a stand: each motor, from rest, steps in
 /// a random direction by a random 0.05–0.3 rad, `trials` times; recorded 0.15 s before and 0.15 s
 /// after the step.
-pub fn simulate_delay_experiment(cfg: &WorldConfig, joints: &[Joint], trials: usize, seed: u64) -> Result<Recording> {
+pub fn simulate_delay_experiment(
+    cfg: &WorldConfig,
+    joints: &[Joint],
+    trials: usize,
+    seed: u64,
+) -> Result<Recording> {
     let mut world = World::new(cfg)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut rec = Recording::default();
@@ -80,7 +92,11 @@ pub fn simulate_delay_experiment(cfg: &WorldConfig, joints: &[Joint], trials: us
 
 /// Step responses of several heights per motor on the hung-up robot, for fitting: each trial
 /// holds 0.1 s, steps by `height` (both signs), and records 0.6 s.
-pub fn simulate_step_responses(cfg: &WorldConfig, joints: &[Joint], heights: &[f64]) -> Result<Recording> {
+pub fn simulate_step_responses(
+    cfg: &WorldConfig,
+    joints: &[Joint],
+    heights: &[f64],
+) -> Result<Recording> {
     let mut world = World::new(cfg)?;
     let mut rec = Recording::default();
     let mut id = 0;
@@ -107,14 +123,23 @@ pub fn simulate_step_responses(cfg: &WorldConfig, joints: &[Joint], heights: &[f
 
 /// A walking-like 5 s motion of all leg motors on the hung-up robot: sums of two sines per joint
 /// (0.6–2.1 Hz, 0.03–0.15 rad), different for every joint; the recording holds all leg joints.
-pub fn walking_like_commands(stand: &JointArray, seconds: f64, dt: f64, seed: u64) -> Vec<JointArray> {
+pub fn walking_like_commands(
+    stand: &JointArray,
+    seconds: f64,
+    dt: f64,
+    seed: u64,
+) -> Vec<JointArray> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let waves: Vec<(Joint, [(f64, f64, f64); 2])> = leg_motors()
         .into_iter()
         .map(|j| {
             let mut w = [(0.0, 0.0, 0.0); 2];
             for x in &mut w {
-                *x = (rng.random_range(0.6..2.1), rng.random_range(0.03..0.15), rng.random_range(0.0..std::f64::consts::TAU));
+                *x = (
+                    rng.random_range(0.6..2.1),
+                    rng.random_range(0.03..0.15),
+                    rng.random_range(0.0..std::f64::consts::TAU),
+                );
             }
             (j, w)
         })
@@ -126,7 +151,10 @@ pub fn walking_like_commands(stand: &JointArray, seconds: f64, dt: f64, seed: u6
             let ramp = (t / 0.5).min(1.0); // start from rest
             let mut q = *stand;
             for (j, w) in &waves {
-                let v: f64 = w.iter().map(|(f, a, p)| a * ((std::f64::consts::TAU * f * t + p).sin() - p.sin())).sum();
+                let v: f64 = w
+                    .iter()
+                    .map(|(f, a, p)| a * ((std::f64::consts::TAU * f * t + p).sin() - p.sin()))
+                    .sum();
                 q[j.index()] += ramp * v;
             }
             q
@@ -173,10 +201,14 @@ pub fn measure_delays(rec: &Recording) -> BTreeMap<Joint, DelayStats> {
     let mut out: BTreeMap<Joint, (Vec<f64>, usize)> = BTreeMap::new();
     for tr in &rec.trials {
         for (j, s) in &tr.joints {
-            let Some(k) = (1..s.command.len()).find(|&k| s.command[k] != s.command[k - 1]) else { continue };
+            let Some(k) = (1..s.command.len()).find(|&k| s.command[k] != s.command[k - 1]) else {
+                continue;
+            };
             let entry = out.entry(*j).or_default();
             match (k + 1..s.measured.len()).find(|&i| s.measured[i] != s.measured[k]) {
-                Some(i) => entry.0.push(((tr.time[i] - tr.time[k]) * 1e3).round() / 1e3),
+                Some(i) => entry
+                    .0
+                    .push(((tr.time[i] - tr.time[k]) * 1e3).round() / 1e3),
                 None => entry.1 += 1,
             }
         }
@@ -187,9 +219,24 @@ pub fn measure_delays(rec: &Recording) -> BTreeMap<Joint, DelayStats> {
             for s in &samples {
                 *counts.entry((s * 1e3).round() as i64).or_default() += 1;
             }
-            let mode_ms = counts.iter().max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0))).map_or(0, |(ms, _)| *ms);
-            let mean = if samples.is_empty() { f64::NAN } else { samples.iter().sum::<f64>() / samples.len() as f64 };
-            (j, DelayStats { mode_s: mode_ms as f64 * 1e-3, mean_s: mean, samples_s: samples, not_seen })
+            let mode_ms = counts
+                .iter()
+                .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))
+                .map_or(0, |(ms, _)| *ms);
+            let mean = if samples.is_empty() {
+                f64::NAN
+            } else {
+                samples.iter().sum::<f64>() / samples.len() as f64
+            };
+            (
+                j,
+                DelayStats {
+                    mode_s: mode_ms as f64 * 1e-3,
+                    mean_s: mean,
+                    samples_s: samples,
+                    not_seen,
+                },
+            )
         })
         .collect()
 }
@@ -198,14 +245,21 @@ pub fn measure_delays(rec: &Recording) -> BTreeMap<Joint, DelayStats> {
 fn step_segments(rec: &Recording, joint: Joint, len: usize) -> Vec<(Vec<f64>, Vec<f64>)> {
     let mut segs = Vec::new();
     for tr in &rec.trials {
-        let Some(s) = tr.joints.get(&joint) else { continue };
-        let Some(k) = (1..s.command.len()).find(|&k| s.command[k] != s.command[k - 1]) else { continue };
+        let Some(s) = tr.joints.get(&joint) else {
+            continue;
+        };
+        let Some(k) = (1..s.command.len()).find(|&k| s.command[k] != s.command[k - 1]) else {
+            continue;
+        };
         let end = (k + len).min(s.command.len());
         if end - k < 10 {
             continue;
         }
         // start one tick before the step so the model starts from the pre-step command
-        segs.push((s.command[k - 1..end].to_vec(), s.measured[k - 1..end].to_vec()));
+        segs.push((
+            s.command[k - 1..end].to_vec(),
+            s.measured[k - 1..end].to_vec(),
+        ));
     }
     segs
 }
@@ -215,7 +269,12 @@ pub fn step_cost(p: &MotorParams, disc: &Discretisation, segments: &[(Vec<f64>, 
     weighted_cost(p, disc, segments, 3)
 }
 
-fn weighted_cost(p: &MotorParams, disc: &Discretisation, segments: &[(Vec<f64>, Vec<f64>)], skip: usize) -> f64 {
+fn weighted_cost(
+    p: &MotorParams,
+    disc: &Discretisation,
+    segments: &[(Vec<f64>, Vec<f64>)],
+    skip: usize,
+) -> f64 {
     let mut j = 0.0;
     for (u, s) in segments {
         let m = simulate(p, disc, u, s[0]);
@@ -250,20 +309,45 @@ pub fn fit_joint(rec: &Recording, joint: Joint, delay_s: f64, seed: u64) -> Resu
     let disc = Discretisation::default();
     let segments = step_segments(rec, joint, 60);
     if segments.is_empty() {
-        return Err(SimError::InvalidInput(format!("no step responses of {} in the data", joint.name())));
+        return Err(SimError::InvalidInput(format!(
+            "no step responses of {} in the data",
+            joint.name()
+        )));
     }
-    let to_params = |x: &[f64]| MotorParams { t_s: x[0].exp(), d: x[1].exp(), k: 1.0, v_max_rad_s: x[2].exp(), delay_s };
+    let to_params = |x: &[f64]| MotorParams {
+        t_s: x[0].exp(),
+        d: x[1].exp(),
+        k: 1.0,
+        v_max_rad_s: x[2].exp(),
+        delay_s,
+    };
     let x0 = [0.02f64.ln(), 1.0f64.ln(), 10.0f64.ln()];
-    let opts = CmaOptions { seed, max_fevals: Some(12_000), tolfun: 1e-16, tolx: 1e-8, ..Default::default() };
+    let opts = CmaOptions {
+        seed,
+        max_fevals: Some(12_000),
+        tolfun: 1e-16,
+        tolx: 1e-8,
+        ..Default::default()
+    };
     // keep the search in a physical range: 1 ms < T < 1 s, 0.05 < D < 20, 0.1 < V < 200 rad/s
     let lim = [(1e-3f64, 1.0f64), (0.05, 20.0), (0.1, 200.0)];
     let cost = |x: &[f64]| {
-        let out: f64 = x.iter().zip(lim).map(|(v, (lo, hi))| (lo.ln() - v).max(0.0) + (v - hi.ln()).max(0.0)).sum();
+        let out: f64 = x
+            .iter()
+            .zip(lim)
+            .map(|(v, (lo, hi))| (lo.ln() - v).max(0.0) + (v - hi.ln()).max(0.0))
+            .sum();
         step_cost(&to_params(x), &disc, &segments) + out * 1e3
     };
     // IPOP restarts: the cost has local optima (a slow, lightly damped lag against a fast one)
-    let r = minimize(cost, &x0, 1.0, opts, Restarts::Ipop(4)).map_err(|e| SimError::InvalidInput(e.to_string()))?;
-    Ok(Fit { params: to_params(&r.x), cost: r.f, steps: segments.len(), evaluations: r.evaluations })
+    let r = minimize(cost, &x0, 1.0, opts, Restarts::Ipop(4))
+        .map_err(|e| SimError::InvalidInput(e.to_string()))?;
+    Ok(Fit {
+        params: to_params(&r.x),
+        cost: r.f,
+        steps: segments.len(),
+        evaluations: r.evaluations,
+    })
 }
 
 /// Prediction errors of one joint, degrees.
@@ -284,7 +368,11 @@ pub struct PredictionError {
 /// Table 1's measure: the model predicts, from commands and readings up to tick i, the reading
 /// at tick i + ahead (30 ms: the measured values shifted by the delay); compared with the two
 /// naive predictors.
-pub fn prediction_errors(rec: &Recording, params: &BTreeMap<Joint, MotorParams>, ahead: usize) -> BTreeMap<Joint, PredictionError> {
+pub fn prediction_errors(
+    rec: &Recording,
+    params: &BTreeMap<Joint, MotorParams>,
+    ahead: usize,
+) -> BTreeMap<Joint, PredictionError> {
     let disc = Discretisation::default();
     let mut out = BTreeMap::new();
     for j in rec.joints() {
@@ -339,7 +427,12 @@ pub fn perturbed_robot(cfg: &WorldConfig, spread: f64, seed: u64) -> WorldConfig
 /// are what tells one dead time from the next): the dead time is identified from the step
 /// responses themselves, which is robust where sensor noise makes the first changed reading come
 /// early.
-pub fn fit_joint_and_delay(rec: &Recording, joint: Joint, delays_s: &[f64], seed: u64) -> Result<Fit> {
+pub fn fit_joint_and_delay(
+    rec: &Recording,
+    joint: Joint,
+    delays_s: &[f64],
+    seed: u64,
+) -> Result<Fit> {
     let disc = Discretisation::default();
     let segments = step_segments(rec, joint, 60);
     let mut best: Option<(f64, Fit)> = None;
@@ -350,5 +443,6 @@ pub fn fit_joint_and_delay(rec: &Recording, joint: Joint, delays_s: &[f64], seed
             best = Some((full, f));
         }
     }
-    best.map(|b| b.1).ok_or_else(|| SimError::InvalidInput("no candidate dead times".into()))
+    best.map(|b| b.1)
+        .ok_or_else(|| SimError::InvalidInput("no candidate dead times".into()))
 }

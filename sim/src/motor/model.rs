@@ -39,7 +39,13 @@ fn one() -> f64 {
 impl MotorParams {
     /// B-Human's fitted real-NAO leg values (values.md): T = 0.019 s, D = 1.5, K = 1, 30 ms.
     pub fn bhuman_leg(v_max_rad_s: f64) -> Self {
-        MotorParams { t_s: 0.019, d: 1.5, k: 1.0, v_max_rad_s, delay_s: 0.03 }
+        MotorParams {
+            t_s: 0.019,
+            d: 1.5,
+            k: 1.0,
+            v_max_rad_s,
+            delay_s: 0.03,
+        }
     }
 
     /// Whether every parameter is usable (positive T, D, V; non-negative delay; finite K).
@@ -67,7 +73,10 @@ pub struct Discretisation {
 
 impl Default for Discretisation {
     fn default() -> Self {
-        Discretisation { control_dt: 0.01, substep: 0.001 }
+        Discretisation {
+            control_dt: 0.01,
+            substep: 0.001,
+        }
     }
 }
 
@@ -145,18 +154,31 @@ pub fn simulate(p: &MotorParams, disc: &Discretisation, commands: &[f64], y0: f6
 /// Predicts the reading `ahead` ticks after tick i from the readings up to i and the commands up
 /// to i: the lag starts at the measured angle with the measured velocity and is driven by the
 /// commands that reach the motor in those ticks. One prediction per tick (NaN for the first two).
-pub fn predict_ahead(p: &MotorParams, disc: &Discretisation, commands: &[f64], measured: &[f64], ahead: usize) -> Vec<f64> {
+pub fn predict_ahead(
+    p: &MotorParams,
+    disc: &Discretisation,
+    commands: &[f64],
+    measured: &[f64],
+    ahead: usize,
+) -> Vec<f64> {
     let n = commands.len().min(measured.len());
     let transport = (p.delay_s - disc.control_dt).max(0.0);
     let lag = (transport / disc.control_dt).round() as isize;
     let mut out = vec![f64::NAN; n];
     for i in 2..n {
         let v = (measured[i] - measured[i - 2]) / (2.0 * disc.control_dt);
-        let mut s = MotorState { y: measured[i], x: v.clamp(-p.v_max_rad_s, p.v_max_rad_s) * p.t_s };
+        let mut s = MotorState {
+            y: measured[i],
+            x: v.clamp(-p.v_max_rad_s, p.v_max_rad_s) * p.t_s,
+        };
         for j in 1..=ahead {
             // the step from tick i+j−1 to i+j is driven by the command of tick i+j−1−lag
             let k = (i + j) as isize - 1 - lag;
-            let u = if k < 0 { commands[0] } else { commands[(k as usize).min(i)] };
+            let u = if k < 0 {
+                commands[0]
+            } else {
+                commands[(k as usize).min(i)]
+            };
             advance(p, &mut s, u, disc.control_dt, disc.substep);
         }
         out[i] = s.y;
@@ -169,8 +191,21 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_shipped_motor_file_parses_with_every_leg_joint() {
+        let p = default_motor_params();
+        assert_eq!(p.len(), 12, "{:?}", p.keys());
+        assert!(p.values().all(|m| m.is_valid()));
+    }
+
+    #[test]
     fn a_step_shows_after_the_dead_time_and_settles_at_k_u() {
-        let p = MotorParams { t_s: 0.02, d: 1.0, k: 0.9, v_max_rad_s: 100.0, delay_s: 0.03 };
+        let p = MotorParams {
+            t_s: 0.02,
+            d: 1.0,
+            k: 0.9,
+            v_max_rad_s: 100.0,
+            delay_s: 0.03,
+        };
         let mut u = vec![0.0; 100];
         u.iter_mut().skip(10).for_each(|x| *x = 0.5);
         let m = simulate(&p, &Discretisation::default(), &u, 0.0);
@@ -181,7 +216,13 @@ mod tests {
 
     #[test]
     fn the_velocity_limit_caps_the_slope() {
-        let p = MotorParams { t_s: 0.005, d: 0.7, k: 1.0, v_max_rad_s: 1.0, delay_s: 0.01 };
+        let p = MotorParams {
+            t_s: 0.005,
+            d: 0.7,
+            k: 1.0,
+            v_max_rad_s: 1.0,
+            delay_s: 0.01,
+        };
         let u = vec![1.0; 50];
         let m = simulate(&p, &Discretisation::default(), &u, 0.0);
         for w in m.windows(2) {
@@ -205,16 +246,31 @@ pub struct MotorFile {
 /// The shipped real-NAO starting values.
 pub const DEFAULT_MOTORS_TOML: &str = include_str!("../../../configs/motors.toml");
 
+/// The shipped motor parameters (`configs/motors.toml`).
+pub fn default_motor_params() -> std::collections::BTreeMap<crate::joints::Joint, MotorParams> {
+    MotorFile::parse(DEFAULT_MOTORS_TOML, "configs/motors.toml (embedded)")
+        .expect("the shipped motors.toml is valid (tested)")
+}
+
 impl MotorFile {
     /// Parses and checks a motor file.
-    pub fn parse(text: &str, file: &str) -> crate::error::Result<std::collections::BTreeMap<crate::joints::Joint, MotorParams>> {
-        let f: MotorFile = toml::from_str(text).map_err(|e| crate::error::SimError::ConfigParse { file: file.into(), message: e.to_string() })?;
+    pub fn parse(
+        text: &str,
+        file: &str,
+    ) -> crate::error::Result<std::collections::BTreeMap<crate::joints::Joint, MotorParams>> {
+        let f: MotorFile =
+            toml::from_str(text).map_err(|e| crate::error::SimError::ConfigParse {
+                file: file.into(),
+                message: e.to_string(),
+            })?;
         let mut out = std::collections::BTreeMap::new();
         for (name, p) in f.joints {
-            let j = crate::joints::Joint::from_name(&name).ok_or_else(|| crate::error::SimError::InvalidConfig {
-                file: file.into(),
-                field: format!("joints.{name}"),
-                reason: "unknown joint".into(),
+            let j = crate::joints::Joint::from_name(&name).ok_or_else(|| {
+                crate::error::SimError::InvalidConfig {
+                    file: file.into(),
+                    field: format!("joints.{name}"),
+                    reason: "unknown joint".into(),
+                }
             })?;
             if !p.is_valid() {
                 return Err(crate::error::SimError::InvalidConfig {
@@ -229,8 +285,17 @@ impl MotorFile {
     }
 
     /// TOML text for a parameter set.
-    pub fn to_toml(source: &str, params: &std::collections::BTreeMap<crate::joints::Joint, MotorParams>) -> String {
-        let f = MotorFile { source: source.into(), joints: params.iter().map(|(j, p)| (j.name().to_string(), *p)).collect() };
+    pub fn to_toml(
+        source: &str,
+        params: &std::collections::BTreeMap<crate::joints::Joint, MotorParams>,
+    ) -> String {
+        let f = MotorFile {
+            source: source.into(),
+            joints: params
+                .iter()
+                .map(|(j, p)| (j.name().to_string(), *p))
+                .collect(),
+        };
         toml::to_string_pretty(&f).expect("plain data serialises")
     }
 }
