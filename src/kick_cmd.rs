@@ -4,7 +4,7 @@ use anyhow::{bail, Context, Result};
 use nao_kick_sim::io::write_atomic;
 use nao_kick_sim::kinematics::{Kinematics, Side};
 use nao_kick_sim::motion::bezier::BezierKick;
-use nao_kick_sim::motion::dmp_kick::DmpKick;
+use nao_kick_sim::motion::dmp_kick::{DmpKick, KickContext};
 use nao_kick_sim::motion::kick_engine::{KickSettings, KickTrajectory};
 use nao_kick_sim::motion::kick_run::{run_kick, KickOutcome};
 use nao_kick_sim::motion::DmpSettings;
@@ -25,20 +25,53 @@ pub struct KickArgs {
     pub seed: u64,
     pub no_balance: bool,
     pub dmp: bool,
+    pub context: KickContext,
     pub out: PathBuf,
 }
 
-/// The DMP settings used to imitate a hand-crafted kick (60 weights over its 1.8 s).
+/// Parses `--ball-offset-mm X,Y` and `--speed` into a kick context (checked).
+pub fn parse_context(ball_offset_mm: Option<&str>, speed: f64) -> Result<KickContext> {
+    let mut c = KickContext {
+        speed,
+        ..KickContext::default()
+    };
+    if let Some(text) = ball_offset_mm {
+        let v: Vec<f64> = text
+            .split(',')
+            .map(|x| {
+                x.trim()
+                    .parse::<f64>()
+                    .with_context(|| format!("--ball-offset-mm: `{x}` is not a number"))
+            })
+            .collect::<Result<_>>()?;
+        if v.len() != 2 {
+            bail!(
+                "--ball-offset-mm takes X,Y (two numbers, mm), got {} values",
+                v.len()
+            );
+        }
+        c.ball_offset_m = [v[0] * 1e-3, v[1] * 1e-3];
+    }
+    c.validate().context("--ball-offset-mm / --speed")?;
+    Ok(c)
+}
+
+/// The DMP settings used to imitate a hand-crafted kick (30 weights from the start to the end of
+/// the strike, as the kick environment uses).
 pub fn kick_dmp_settings() -> DmpSettings {
     DmpSettings {
-        n_weights: 60,
+        n_weights: 30,
         final_phase: 0.1,
         ..DmpSettings::default()
     }
 }
 
 /// Loads a kick file: a Bézier kick (`[[phase]]` tables) or a DMP kick (`[dmp]`).
-pub fn load_kick(path: Option<&std::path::Path>, as_dmp: bool) -> Result<Box<dyn KickTrajectory>> {
+pub fn load_kick(
+    path: Option<&std::path::Path>,
+    as_dmp: bool,
+    context: KickContext,
+) -> Result<Box<dyn KickTrajectory>> {
     let text = match path {
         Some(p) => {
             std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?
@@ -51,11 +84,14 @@ pub fn load_kick(path: Option<&std::path::Path>, as_dmp: bool) -> Result<Box<dyn
     );
     if text.contains("[dmp") {
         let p = path.expect("the embedded kick is a Bézier kick");
-        return Ok(Box::new(DmpKick::from_file(p)?));
+        return Ok(Box::new(DmpKick::from_file_with_context(p, context)?));
     }
     let bez = BezierKick::from_toml_str(&text, &name)?;
     if as_dmp {
-        Ok(Box::new(DmpKick::imitate(&bez, &kick_dmp_settings())?))
+        let k = DmpKick::imitate(&bez, &kick_dmp_settings())?;
+        Ok(Box::new(DmpKick::with_context(k.file, context)?))
+    } else if context != KickContext::default() {
+        bail!("{name} is a Bézier kick: contexts (--ball-offset-mm, --speed) adapt DMP kicks; add --dmp or pass a DMP kick file")
     } else {
         Ok(Box::new(bez))
     }
@@ -71,7 +107,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
     if a.trials == 0 {
         bail!("--trials must be ≥ 1");
     }
-    let kick = load_kick(a.kick.as_deref(), a.dmp)?;
+    let kick = load_kick(a.kick.as_deref(), a.dmp, a.context)?;
     let mut world = World::new(cfg)?;
     let kin = Kinematics::new(world.description())?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
@@ -81,7 +117,8 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
     for t in 0..a.trials {
         world.reset(t as u64);
         let (dx, dy): (f64, f64) = (rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01));
-        let mut p = world.ball_start() + nalgebra::Vector3::new(dx, dy, 0.0);
+        let (ox, oy) = (a.context.ball_offset_m[0], a.context.ball_offset_m[1]);
+        let mut p = world.ball_start() + nalgebra::Vector3::new(dx + ox, dy + oy, 0.0);
         if side == Side::Left {
             p.y = -p.y;
         }
@@ -155,6 +192,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
         "balance": !a.no_balance,
         "dmp": a.dmp,
         "leg": a.leg,
+        "context": a.context,
         "seed": a.seed,
     });
     write_atomic(&a.out.join("trials.csv"), rows.as_bytes())?;

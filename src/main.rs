@@ -79,6 +79,14 @@ enum Command {
         /// Run the DMP imitation of the (Bézier) kick instead of the kick itself.
         #[arg(long)]
         dmp: bool,
+        /// Context: move the ball by X,Y mm (x forward, y towards the support foot's side for a
+        /// right kick, mirrored for the left) and the DMP goal with it (DMP kicks only).
+        #[arg(long, value_name = "X,Y", allow_hyphen_values = true)]
+        ball_offset_mm: Option<String>,
+        /// Context: kick speed as a fraction of the demonstrated one (scales the DMP goal
+        /// velocity; DMP kicks only).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
         /// Output folder.
         #[arg(long, default_value = "runs/kick")]
         out: PathBuf,
@@ -284,9 +292,12 @@ fn main() -> Result<()> {
             seed,
             no_balance,
             dmp,
+            ball_offset_mm,
+            speed,
             out,
         } => kick_cmd::run(
             kick_cmd::KickArgs {
+                context: kick_cmd::parse_context(ball_offset_mm.as_deref(), speed)?,
                 kick,
                 leg,
                 trials,
