@@ -17,15 +17,19 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// One segment of the way back: reach `to_m` (offset from the kick's start, m) at rest after
-/// `duration_s`.
+/// One segment of the way back: reach `to_m` at rest after `duration_s`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ReturnPhase {
     /// Duration, s.
     pub duration_s: f64,
-    /// Target offset, m (right-foot kick, support-foot frame).
+    /// Target, m (right-foot kick, support-foot frame): the offset from the kick's start, or for
+    /// a follow-through the displacement from where the DMP ended.
     pub to_m: [f64; 3],
+    /// A follow-through: `to_m` is a displacement from the DMP's end that scales with the
+    /// context's kick speed (the foot runs out as far as its speed carries it).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub follow_through: bool,
 }
 
 /// A DMP kick file.
@@ -155,15 +159,22 @@ impl DmpKick {
             .map(|k| (last.1[k], last.2[k], (last.2[k] - prev.2[k]) / dt))
             .collect();
         for ph in &file.return_phases {
+            let to: Vec<f64> = if ph.follow_through {
+                (0..3)
+                    .map(|k| state[k].0 + ph.to_m[k] * context.speed)
+                    .collect()
+            } else {
+                ph.to_m.to_vec()
+            };
             let q: Vec<Quintic> = (0..3)
-                .map(|k| Quintic::new(0.0, ph.duration_s, state[k], (ph.to_m[k], 0.0, 0.0)))
+                .map(|k| Quintic::new(0.0, ph.duration_s, state[k], (to[k], 0.0, 0.0)))
                 .collect();
             let n = (ph.duration_s / dt).round().max(1.0) as usize;
             for i in 1..=n {
                 let t = (i as f64 * dt).min(ph.duration_s);
                 samples.push(Vector3::new(q[0].eval(t).0, q[1].eval(t).0, q[2].eval(t).0));
             }
-            state = (0..3).map(|k| (ph.to_m[k], 0.0, 0.0)).collect();
+            state = (0..3).map(|k| (to[k], 0.0, 0.0)).collect();
         }
         if samples.iter().any(|p| !p.iter().all(|v| v.is_finite())) {
             return Err(SimError::InvalidInput(
@@ -221,17 +232,27 @@ impl DmpKick {
         let dmp = Dmp::imitate(&demo, settings)?;
         let t_contact = n_end as f64 * dt;
         let return_phases = match strike {
-            Some(i) => std::iter::once((t_contact, times[i].1))
-                .chain(times[i + 1..].iter().copied())
-                .filter(|(a, b)| b - a > 1e-9)
-                .map(|(a, b)| {
-                    let d = kick.sample(b).0 - p0;
-                    ReturnPhase {
+            Some(i) => {
+                let mut v = Vec::new();
+                let t_end = times[i].1;
+                if t_end - t_contact > 1e-9 {
+                    let d = kick.sample(t_end).0 - kick.sample(t_contact).0;
+                    v.push(ReturnPhase {
+                        duration_s: t_end - t_contact,
+                        to_m: [d.x, d.y, d.z],
+                        follow_through: true,
+                    });
+                }
+                for (a, b) in &times[i + 1..] {
+                    let d = kick.sample(*b).0 - p0;
+                    v.push(ReturnPhase {
                         duration_s: b - a,
                         to_m: [d.x, d.y, d.z],
-                    }
-                })
-                .collect(),
+                        follow_through: false,
+                    });
+                }
+                v
+            }
             None => Vec::new(),
         };
         Self::new(DmpKickFile {
