@@ -112,7 +112,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
     let kin = Kinematics::new(world.description())?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let mut rows = String::from("trial,ball_dx_m,ball_dy_m,fell,hit,distance_m,direction_deg,max_zmp_outside_m,max_torso_tilt_deg,ball_speed_m_s,zmp_est_rms_model_m,zmp_est_rms_measured_m,com_est_rms_model_m,com_est_rms_measured_m\n");
+    let mut rows = String::from("trial,ball_dx_m,ball_dy_m,fell,hit,distance_m,direction_deg,max_zmp_outside_m,max_torso_tilt_deg,ball_speed_m_s,min_zmp_margin_m,zmp_est_rms_model_m,zmp_est_rms_measured_m,com_est_rms_model_m,com_est_rms_measured_m\n");
     let mut outcomes: Vec<KickOutcome> = Vec::new();
     for t in 0..a.trials {
         world.reset(t as u64);
@@ -143,7 +143,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
         }
         let _ = writeln!(
             rows,
-            "{t},{dx},{dy},{},{},{},{},{},{},{},{},{},{},{}",
+            "{t},{dx},{dy},{},{},{},{},{},{},{},{},{},{},{},{}",
             o.fell.is_some(),
             o.hit,
             o.distance_m,
@@ -151,6 +151,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
             o.max_zmp_outside_m,
             o.max_torso_tilt_deg,
             o.ball_speed_m_s,
+            o.min_zmp_margin_m,
             o.zmp_estimate_rms_model_m,
             o.zmp_estimate_rms_measured_m,
             o.com_estimate_rms_m[0],
@@ -184,6 +185,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
         "hits": outcomes.iter().filter(|o| o.hit).count(),
         "mean_distance_m": outcomes.iter().map(|o| o.distance_m).sum::<f64>() / n,
         "max_zmp_outside_m": outcomes.iter().map(|o| o.max_zmp_outside_m).fold(0.0, f64::max),
+        "min_zmp_margin_m": outcomes.iter().map(|o| o.min_zmp_margin_m).filter(|m| m.is_finite()).fold(f64::INFINITY, f64::min),
         "max_torso_tilt_deg": outcomes.iter().map(|o| o.max_torso_tilt_deg).fold(0.0, f64::max),
         "zmp_estimate_rms_model_m": mean(&|o: &KickOutcome| o.zmp_estimate_rms_model_m),
         "zmp_estimate_rms_measured_m": mean(&|o: &KickOutcome| o.zmp_estimate_rms_measured_m),

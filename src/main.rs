@@ -439,13 +439,14 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
     let _fresh = World::new(cfg)?;
     let build_ms = t0.elapsed().as_secs_f64() * 1e3;
     // whole kick evaluations (the imitated kick, ball to rest) on 1 and 2 threads
+    // (the batch evaluator: one env per thread, built before the clock starts)
     let kick_rate = |threads: usize| -> Result<f64> {
-        let eval = nao_kick_optim::eval::Evaluator::new(threads, 1)?;
-        let env = nao_kick_env::KickEnv::new(nao_kick_env::KickEnvConfig::default())?;
-        let xs = vec![vec![0.0; env.action_dim()]; 8];
+        let batch =
+            nao_kick_env::BatchEvaluator::new(nao_kick_env::KickEnvConfig::default(), threads)?;
+        let xs = vec![vec![0.0; batch.action_dim()]; 8];
         let t0 = Instant::now();
-        let r = eval.evaluate(0, &xs, |x, s| optimize_cmd::episode(x, s, 0.0).reward);
-        if r.iter().any(|v| !v.is_finite()) {
+        let r = batch.evaluate(&xs, 1)?;
+        if r.iter().any(|v| !v.reward.is_finite()) {
             bail!("a benchmark kick failed");
         }
         Ok(xs.len() as f64 / t0.elapsed().as_secs_f64())

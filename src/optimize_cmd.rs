@@ -2,7 +2,7 @@
 
 use crate::optim_cmd::ProgressObserver;
 use anyhow::{bail, Context, Result};
-use nao_kick_env::{KickEnv, KickEnvConfig};
+use nao_kick_env::{KickContext, KickEnv, KickEnvConfig};
 use nao_kick_optim::cmaes::{CmaEs, CmaOptions};
 use nao_kick_optim::eval::Evaluator;
 use nao_kick_optim::pibb::{CovarianceUpdate, Pibb, PibbOptions};
@@ -33,6 +33,16 @@ pub struct Job {
     /// Ball placement noise during the search, m.
     #[serde(default)]
     pub ball_noise_m: f64,
+    /// Motor spread during the search: leg servo kp/kd × U(1 ± spread).
+    #[serde(default)]
+    pub motor_spread: f64,
+    /// Turf spread during the search: rolling resistance × U(1 ± spread).
+    #[serde(default)]
+    pub turf_spread: f64,
+    /// Contexts: each evaluation kicks once in each and scores the mean reward (the nominal
+    /// context alone when empty).
+    #[serde(default, rename = "context")]
+    pub contexts: Vec<KickContext>,
     /// Trials of the final check.
     pub check_trials: usize,
     /// Ball placement noise of the check, m.
@@ -76,36 +86,98 @@ impl Job {
         if job.check_trials == 0 {
             return Err(bad("check_trials", "must be ≥ 1".into()));
         }
+        for (f, v) in [
+            ("motor_spread", job.motor_spread),
+            ("turf_spread", job.turf_spread),
+        ] {
+            if !(v.is_finite() && (0.0..1.0).contains(&v)) {
+                return Err(bad(f, format!("must be in [0, 1), got {v}")));
+            }
+        }
+        for (i, c) in job.contexts.iter().enumerate() {
+            c.validate()
+                .map_err(|e| bad(&format!("context[{i}]"), e.to_string()))?;
+        }
         Ok(job)
     }
 }
 
-fn env_config(noise: f64) -> KickEnvConfig {
-    KickEnvConfig {
-        ball_noise_m: noise,
-        ..Default::default()
+/// What an evaluation runs in: the env's randomisation and the contexts it averages over.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EvalSettings {
+    /// Ball placement noise, m.
+    pub ball_noise_m: f64,
+    /// Motor spread.
+    pub motor_spread: f64,
+    /// Turf spread.
+    pub turf_spread: f64,
+    /// Contexts (mean reward over them); empty = nominal.
+    pub contexts: Vec<KickContext>,
+}
+
+impl EvalSettings {
+    fn env_config(&self) -> KickEnvConfig {
+        KickEnvConfig {
+            ball_noise_m: self.ball_noise_m,
+            motor_spread: self.motor_spread,
+            turf_spread: self.turf_spread,
+            ..Default::default()
+        }
+    }
+    /// Nominal context, the given ball noise, no other randomisation.
+    pub fn noise(ball_noise_m: f64) -> Self {
+        EvalSettings {
+            ball_noise_m,
+            motor_spread: 0.0,
+            turf_spread: 0.0,
+            contexts: Vec::new(),
+        }
     }
 }
 
 thread_local! {
-    /// One env per evaluation thread (by ball noise), built once: `reset` restores the world's
+    /// One env per evaluation thread (by settings), built once: `reset` restores the world's
     /// snapshot, which gives the same episode as a fresh env (tested).
-    static ENV: std::cell::RefCell<Option<(u64, KickEnv)>> = const { std::cell::RefCell::new(None) };
+    static ENV: std::cell::RefCell<Option<(String, KickEnv)>> = const { std::cell::RefCell::new(None) };
 }
 
-/// Reward of `x` in this thread's env, reset with `seed`.
-pub fn episode(x: &[f64], seed: u64, noise: f64) -> nao_kick_env::StepResult {
+/// Mean reward of `x` over the settings' contexts in this thread's env, each reset with `seed`,
+/// and the step result of the last context.
+pub fn episode(x: &[f64], seed: u64, st: &EvalSettings) -> (f64, nao_kick_env::StepResult) {
+    let key = format!(
+        "{:?}/{:?}/{:?}",
+        st.ball_noise_m.to_bits(),
+        st.motor_spread.to_bits(),
+        st.turf_spread.to_bits()
+    );
     ENV.with(|cell| {
         let mut slot = cell.borrow_mut();
-        if slot.as_ref().is_none_or(|(n, _)| *n != noise.to_bits()) {
-            let env = KickEnv::new(env_config(noise))
-                .expect("the default env builds (checked before the run)");
-            *slot = Some((noise.to_bits(), env));
+        if slot.as_ref().is_none_or(|(k, _)| *k != key) {
+            let env = KickEnv::new(st.env_config())
+                .expect("the env settings were checked before the run");
+            *slot = Some((key.clone(), env));
         }
         let env = &mut slot.as_mut().expect("set above").1;
-        env.reset(seed);
-        env.step(x)
-            .expect("actions from the optimiser have the right length and are finite")
+        let contexts = if st.contexts.is_empty() {
+            vec![KickContext::default()]
+        } else {
+            st.contexts.clone()
+        };
+        let mut sum = 0.0;
+        let mut last = None;
+        for c in &contexts {
+            env.reset_with(seed, *c)
+                .expect("contexts were checked before the run");
+            let r = env
+                .step(x)
+                .expect("actions from the optimiser have the right length and are finite");
+            sum += r.reward;
+            last = Some(r);
+        }
+        (
+            sum / contexts.len() as f64,
+            last.expect("at least one context"),
+        )
     })
 }
 
@@ -125,7 +197,13 @@ pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
         .map_or("<embedded configs/jobs/cmaes_kick.toml>".to_string(), |p| {
             p.display().to_string()
         });
-    let env0 = KickEnv::new(env_config(job.ball_noise_m))?;
+    let settings = EvalSettings {
+        ball_noise_m: job.ball_noise_m,
+        motor_spread: job.motor_spread,
+        turf_spread: job.turf_spread,
+        contexts: job.contexts.clone(),
+    };
+    let env0 = KickEnv::new(settings.env_config())?;
     let d = env0.action_dim();
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     if !resume {
@@ -136,8 +214,8 @@ pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
     }
     let t0 = Instant::now();
     let eval = Evaluator::new(job.threads, job.seed)?;
-    let noise = job.ball_noise_m;
-    let objective = move |x: &[f64], seed: u64| -episode(x, seed, noise).reward;
+    let st = settings.clone();
+    let objective = move |x: &[f64], seed: u64| -episode(x, seed, &st).0;
     let limits = RunLimits {
         max_generations: job.generations,
         max_evaluations: usize::MAX,
@@ -226,13 +304,17 @@ pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
         )?
         .as_bytes(),
     )?;
-    let check = |x: &[f64]| -> Vec<nao_kick_env::StepResult> {
-        let n = job.check_ball_noise_m;
+    let check_in = |x: &[f64], c: KickContext| -> Vec<nao_kick_env::StepResult> {
+        let st = EvalSettings {
+            contexts: vec![c],
+            ..EvalSettings::noise(job.check_ball_noise_m)
+        };
         let xs = vec![x.to_vec(); job.check_trials];
         Evaluator::new(job.threads, job.seed ^ 0xC4EC)
             .expect("threads checked")
-            .evaluate(0, &xs, move |x, s| episode(x, s, n))
+            .evaluate(0, &xs, move |x, s| episode(x, s, &st).1)
     };
+    let check = |x: &[f64]| check_in(x, KickContext::default());
     let learned = check(&best);
     let imitated = check(&vec![0.0; d]);
     let stats = |r: &[nao_kick_env::StepResult]| {
@@ -263,6 +345,16 @@ pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
     };
     let (lf, ld, lz) = stats(&learned);
     let (imf, imd, _) = stats(&imitated);
+    // per context (multi-context jobs): the same 30-trial check in each
+    let per_context: Vec<serde_json::Value> = job
+        .contexts
+        .iter()
+        .map(|c| {
+            let (f, dl, z) = stats(&check_in(&best, *c));
+            let (fi, di, _) = stats(&check_in(&vec![0.0; d], *c));
+            json!({"context": c, "falls": f, "mean_distance_m": dl, "max_zmp_outside_m": z, "imitated_falls": fi, "imitated_mean_distance_m": di})
+        })
+        .collect();
     convergence_plot(&history, &out.join("convergence.svg"))?;
     let summary = json!({
         "optimizer": job.optimizer,
@@ -281,6 +373,7 @@ pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
         "check_max_zmp_outside_m": lz,
         "threads": job.threads,
         "seed": job.seed,
+        "contexts": per_context,
     });
     write_atomic(
         &out.join("summary.json"),

@@ -44,9 +44,9 @@ fn the_engine_shifts_onto_one_leg_and_stands_on_it_for_two_seconds() {
             "{side:?}: tilt {}",
             o.max_torso_tilt_deg
         );
-        // the contact-force ZMP stays within 5 mm of the support polygon (measured < 1 mm)
+        // the contact-force ZMP stays inside the support polygon (1 µm: float rounding)
         assert!(
-            o.max_zmp_outside_m < 0.005,
+            o.max_zmp_outside_m < 1e-6,
             "{side:?}: ZMP outside by {}",
             o.max_zmp_outside_m
         );
@@ -67,10 +67,10 @@ fn a_bad_kick_request_is_an_error_before_anything_moves() {
     assert_eq!(w.time(), t0);
 }
 
-/// Tolerance of 5 mm on the ZMP: at the 5 ms physics step the contact centre of pressure comes
-/// from a handful of manifold points and wanders by about a millimetre at the strike; at 1 ms the
-/// same kicks stay inside to 0.04 mm.
-const ZMP_TOLERANCE_M: f64 = 0.005;
+/// Tolerance on the ZMP leaving the polygon: 1 µm, float rounding only. The contact ZMP is the
+/// centre of pressure of the sole contact points, all taken in the support sole's frame, and the
+/// polygon is the hull of the loaded soles, so a centre of pressure outside it would be a bug.
+const ZMP_TOLERANCE_M: f64 = 1e-6;
 
 fn forward_kick() -> nao_kick_sim::motion::bezier::BezierKick {
     nao_kick_sim::motion::bezier::BezierKick::from_file(std::path::Path::new(concat!(
@@ -87,8 +87,8 @@ fn kicks_on_either_leg_hit_the_ball_and_stay_up_with_the_balancer_and_fall_witho
     let kin = Kinematics::new(w.description()).unwrap();
     let kick = forward_kick();
     // the open-loop failures are pooled over both legs, as the issue asks for "at least one of
-    // those kicks"; measured with 30 random offsets: left 13/30 fall, right 0/30 fall but leave
-    // the polygon by up to 2.4 mm (under this test's tolerance)
+    // those kicks"; measured with 30 random offsets: left 13/30 fall, right 0/30 fall but their
+    // ZMP leaves the polygon by up to 2.2 mm
     let mut open_loop_failures = 0;
     for side in [Side::Right, Side::Left] {
         let sign = if side == Side::Right { -1.0 } else { 1.0 };

@@ -3,14 +3,20 @@
 //! the ball's distance along the kick direction, with penalties for a fall and for the ZMP
 //! leaving the support polygon.
 //!
-//! Work in progress (the kick engine under it is not finished): reset/step, the action mapping,
-//! the reward terms and bad-action handling are in place; contexts, per-step costs for PI² and
-//! domain randomisation are to come.
+//! - **Contexts** ([`KickContext`]): the ball's offset from its nominal place (the DMP goal moves
+//!   with it) and the kick speed (the DMP goal velocity scales), set in the config or per reset.
+//! - **Domain randomisation** (seeded, optional): ball placement noise, a spread of the servos'
+//!   stiffness and damping, a spread of the turf's rolling resistance.
+//! - **Per-step costs** for PI²: each step's info holds, per 10 ms cycle, the ZMP's distance
+//!   outside the support polygon, the joint effort and the DMP's normalised basis activations.
+//! - [`BatchEvaluator`] runs many episodes on a rayon pool, one env per thread, with per-episode
+//!   seeds derived from (seed, index): the results do not depend on the thread count.
 #![warn(missing_docs)]
 
 use nalgebra::Vector3;
 use nao_kick_sim::kinematics::{Kinematics, Side};
 use nao_kick_sim::motion::bezier::BezierKick;
+pub use nao_kick_sim::motion::dmp_kick::KickContext;
 use nao_kick_sim::motion::dmp_kick::{DmpKick, DmpKickFile};
 use nao_kick_sim::motion::kick_engine::KickSettings;
 use nao_kick_sim::motion::kick_run::{run_kick, KickOutcome};
@@ -84,6 +90,12 @@ pub struct KickEnvConfig {
     pub max_roll_s: f64,
     /// Ball placement noise: each reset moves the ball by U(±noise) in x and y (seeded), m.
     pub ball_noise_m: f64,
+    /// Motor spread: each reset scales every leg servo's kp and kd by U(1 ± spread) (seeded).
+    pub motor_spread: f64,
+    /// Turf spread: each reset scales the rolling resistance by U(1 ± spread) (seeded).
+    pub turf_spread: f64,
+    /// The context of every episode unless a reset names another.
+    pub context: KickContext,
 }
 
 impl Default for KickEnvConfig {
@@ -105,6 +117,9 @@ impl Default for KickEnvConfig {
             leg: Side::Right,
             max_roll_s: 10.0,
             ball_noise_m: 0.0,
+            motor_spread: 0.0,
+            turf_spread: 0.0,
+            context: KickContext::default(),
         }
     }
 }
@@ -139,6 +154,26 @@ pub struct StepInfo {
     pub physics_steps: u64,
     /// Wall time, s.
     pub wall_seconds: f64,
+    /// The context the kick ran in.
+    pub context: KickContext,
+    /// The episode's seed.
+    pub seed: u64,
+    /// Per-cycle costs (PI²), one per 10 ms cycle of the motion.
+    pub step_costs: Vec<StepCost>,
+}
+
+/// One cycle's costs and the DMP basis activations at that cycle.
+#[derive(Clone, Debug, Serialize)]
+pub struct StepCost {
+    /// Time since the motion started, s.
+    pub time_s: f64,
+    /// Distance of the contact ZMP outside the support polygon, m (0 inside).
+    pub zmp_outside_m: f64,
+    /// Joint effort Σ τ² over the leg servos, N²·m².
+    pub effort: f64,
+    /// Normalised basis activations of the DMP at this cycle's phase (all 0 outside the DMP's
+    /// part of the kick), one per weight of one dimension.
+    pub activations: Vec<f64>,
 }
 
 /// The kick environment.
@@ -149,11 +184,27 @@ pub struct KickEnv {
     base: DmpKickFile,
     scales: Vec<f64>,
     seed: u64,
+    context: KickContext,
+    nominal_rr: f64,
 }
 
 impl KickEnv {
     /// Builds the world and imitates the base kick.
     pub fn new(cfg: KickEnvConfig) -> Result<Self, EnvError> {
+        cfg.context.validate()?;
+        for (name, v) in [
+            ("ball_noise_m", cfg.ball_noise_m),
+            ("motor_spread", cfg.motor_spread),
+            ("turf_spread", cfg.turf_spread),
+        ] {
+            if !(v.is_finite() && v >= 0.0) || (name != "ball_noise_m" && v >= 1.0) {
+                return Err(EnvError::Sim(SimError::InvalidInput(format!(
+                    "env config `{name}` must be in [0, 1), got {v}"
+                ))));
+            }
+        }
+        let cfg_context = cfg.context;
+        let nominal_rr = cfg.world.turf.rolling_resistance;
         let world = World::new(&cfg.world)?;
         let kin = Kinematics::new(world.description())?;
         let base = DmpKick::imitate(&cfg.base_kick, &cfg.dmp)?.file;
@@ -174,6 +225,8 @@ impl KickEnv {
             base,
             scales,
             seed: 0,
+            context: cfg_context,
+            nominal_rr,
         })
     }
 
@@ -187,35 +240,72 @@ impl KickEnv {
         self.base.dmp.flat_weights()
     }
 
-    /// Starts an episode: robot in the stand pose, ball in front of the kick foot. Returns the
-    /// observation: ball position relative to the kick foot's sole centre (x, y, m) and the
-    /// measured joint angles.
+    /// Length of the observation vector: ball position relative to the kick sole (x, y), the
+    /// requested kick speed and direction (rad from +x), then the measured joint angles.
+    pub fn observation_dim(&self) -> usize {
+        4 + nao_kick_sim::joints::NUM_JOINTS
+    }
+
+    /// Starts an episode in the config's context: robot in the stand pose, ball in front of the
+    /// kick foot (moved by the context and the seeded noise). Returns the observation (see
+    /// [`Self::observation_dim`]).
     pub fn reset(&mut self, seed: u64) -> Vec<f64> {
+        let c = self.cfg.context;
+        self.reset_with(seed, c)
+            .expect("the config's context was checked when the env was built")
+    }
+
+    /// Starts an episode in the given context.
+    pub fn reset_with(&mut self, seed: u64, context: KickContext) -> Result<Vec<f64>, EnvError> {
+        context.validate()?;
         self.seed = seed;
+        self.context = context;
         self.place(seed);
         let ball = self.world.ball_position();
         let foot = self.world.sole_poses()[if self.cfg.leg == Side::Left { 0 } else { 1 }]
             .translation
             .vector;
-        let mut obs = vec![ball.x - foot.x, ball.y - foot.y];
+        let mut obs = vec![ball.x - foot.x, ball.y - foot.y, context.speed, 0.0];
         obs.extend(self.world.sensors().joint_angles.iter().copied());
-        obs
+        Ok(obs)
+    }
+
+    /// The current episode's context.
+    pub fn context(&self) -> KickContext {
+        self.context
     }
 
     fn place(&mut self, seed: u64) {
         use rand::{Rng, SeedableRng};
-        self.world.reset(seed);
-        let mut p = self.world.ball_start();
-        if self.cfg.leg == Side::Left {
-            p.y = -p.y;
-        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let c = self.context;
+        let mut p =
+            self.world.ball_start() + Vector3::new(c.ball_offset_m[0], c.ball_offset_m[1], 0.0);
         let n = self.cfg.ball_noise_m;
         if n > 0.0 {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             p.x += rng.random_range(-n..n);
             p.y += rng.random_range(-n..n);
         }
-        // finite by construction
+        if self.cfg.leg == Side::Left {
+            p.y = -p.y;
+        }
+        let mut scale = [1.0; nao_kick_sim::joints::NUM_JOINTS];
+        if self.cfg.motor_spread > 0.0 {
+            let m = self.cfg.motor_spread;
+            for j in nao_kick_sim::joints::Joint::LEGS {
+                scale[j.index()] = 1.0 + rng.random_range(-m..m);
+            }
+        }
+        let rr = if self.cfg.turf_spread > 0.0 {
+            let t = self.cfg.turf_spread;
+            self.nominal_rr * (1.0 + rng.random_range(-t..t))
+        } else {
+            self.nominal_rr
+        };
+        // all finite and positive by construction (spreads < 1, checked in `new`)
+        let _ = self.world.set_servo_scale(&scale);
+        let _ = self.world.set_rolling_resistance(rr);
+        self.world.reset(seed);
         let _ = self.world.set_ball(p, Vector3::zeros(), false);
     }
 
@@ -264,7 +354,8 @@ impl KickEnv {
         let mut file = self.base.clone();
         file.dmp.set_flat_weights(&w)?;
         let r = self.cfg.reward.clone();
-        let (outcome, blow_up) = match DmpKick::new(file) {
+        let context = self.context;
+        let (outcome, blow_up, activations) = match DmpKick::with_context(file, context) {
             Ok(kick) => {
                 self.place(self.seed);
                 match run_kick(
@@ -276,12 +367,34 @@ impl KickEnv {
                     self.cfg.max_roll_s,
                     None,
                 ) {
-                    Ok(o) => (Some(o), None),
-                    Err(e) => (None, Some(e.to_string())),
+                    Ok(o) => {
+                        let acts = o
+                            .cycles
+                            .iter()
+                            .map(|c| basis_at(&kick, c.trajectory_time_s))
+                            .collect();
+                        (Some(o), None, acts)
+                    }
+                    Err(e) => (None, Some(e.to_string()), Vec::new()),
                 }
             }
-            Err(e) => (None, Some(e.to_string())),
+            Err(e) => (None, Some(e.to_string()), Vec::new()),
         };
+        let step_costs = outcome
+            .as_ref()
+            .map(|o| {
+                o.cycles
+                    .iter()
+                    .zip(activations)
+                    .map(|(c, a)| StepCost {
+                        time_s: c.time_s,
+                        zmp_outside_m: c.zmp_outside_m,
+                        effort: c.effort,
+                        activations: a,
+                    })
+                    .collect()
+            })
+            .unwrap_or_default();
         let (distance_term, fall_term, zmp_term) = match &outcome {
             Some(o) => {
                 let along = o.ball_rest[0] - o.ball_start[0];
@@ -311,6 +424,9 @@ impl KickEnv {
                 blow_up,
                 physics_steps: self.world.physics_steps(),
                 wall_seconds: t0.elapsed().as_secs_f64(),
+                context,
+                seed: self.seed,
+                step_costs,
             },
         })
     }
@@ -323,5 +439,123 @@ impl KickEnv {
     /// Where the ball lies after a reset (world frame), m.
     pub fn ball_start(&self) -> Vector3<f64> {
         self.world.ball_start()
+    }
+}
+
+/// The DMP's normalised basis activations at time `t` along the kick trajectory (zeros outside the
+/// DMP's part).
+fn basis_at(kick: &DmpKick, t: f64) -> Vec<f64> {
+    let dmp = &kick.file.dmp;
+    let n = dmp.settings.n_weights;
+    let mut out = vec![0.0; n];
+    if t >= 0.0 && t <= kick.strike_end_s() + 1e-9 {
+        let s = (-dmp.settings.alpha_s() * t / dmp.tau).exp();
+        dmp.basis.normalised(s, &mut out);
+    }
+    out
+}
+
+/// Runs batches of episodes in parallel: a rayon pool of `threads` workers, each with its own env
+/// built once. Episode `i` of a batch with seed `seed` is reset with
+/// `evaluation_seed(seed, 0, i)`, so results are bit-identical for any thread count.
+pub struct BatchEvaluator {
+    envs: Vec<std::sync::Mutex<KickEnv>>,
+    pool: rayon::ThreadPool,
+    dim: usize,
+}
+
+impl BatchEvaluator {
+    /// Builds `threads` envs from the config (≥ 1 thread).
+    pub fn new(cfg: KickEnvConfig, threads: usize) -> Result<Self, EnvError> {
+        if threads == 0 {
+            return Err(EnvError::Sim(SimError::InvalidInput(
+                "threads must be ≥ 1".into(),
+            )));
+        }
+        let first = KickEnv::new(cfg.clone())?;
+        let dim = first.action_dim();
+        let mut envs = vec![std::sync::Mutex::new(first)];
+        for _ in 1..threads {
+            envs.push(std::sync::Mutex::new(KickEnv::new(cfg.clone())?));
+        }
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| {
+                EnvError::Sim(SimError::InvalidInput(format!(
+                    "cannot start {threads} threads: {e}"
+                )))
+            })?;
+        Ok(BatchEvaluator { envs, pool, dim })
+    }
+
+    /// Action length.
+    pub fn action_dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Worker threads.
+    pub fn threads(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// One episode per action, in the config's context. Every action is checked before any
+    /// episode runs; a bad one is an error naming its row.
+    pub fn evaluate(&self, actions: &[Vec<f64>], seed: u64) -> Result<Vec<StepResult>, EnvError> {
+        self.evaluate_in(actions, seed, None)
+    }
+
+    /// One episode per action in the given context (None: the config's).
+    pub fn evaluate_in(
+        &self,
+        actions: &[Vec<f64>],
+        seed: u64,
+        context: Option<KickContext>,
+    ) -> Result<Vec<StepResult>, EnvError> {
+        use rayon::prelude::*;
+        if let Some(c) = &context {
+            c.validate()?;
+        }
+        for (i, a) in actions.iter().enumerate() {
+            if a.len() != self.dim {
+                return Err(EnvError::BadAction(format!(
+                    "row {i}: expected {} values, got {}",
+                    self.dim,
+                    a.len()
+                )));
+            }
+            if let Some(j) = a.iter().position(|x| !x.is_finite()) {
+                return Err(EnvError::BadAction(format!(
+                    "row {i}: action[{j}] is {}",
+                    a[j]
+                )));
+            }
+        }
+        self.pool.install(|| {
+            actions
+                .par_iter()
+                .enumerate()
+                .map(|(i, a)| {
+                    let episode_seed = nao_kick_optim::seed::evaluation_seed(seed, 0, i as u64);
+                    self.with_free_env(|env| {
+                        let c = context.unwrap_or(env.cfg.context);
+                        env.reset_with(episode_seed, c)?;
+                        env.step(a)
+                    })
+                })
+                .collect()
+        })
+    }
+
+    fn with_free_env<T>(&self, f: impl FnOnce(&mut KickEnv) -> T) -> T {
+        // at most `threads` episodes run at once, so one env is always free
+        loop {
+            for e in &self.envs {
+                if let Ok(mut env) = e.try_lock() {
+                    return f(&mut env);
+                }
+            }
+            std::thread::yield_now();
+        }
     }
 }

@@ -95,6 +95,7 @@ pub struct World {
     targets: JointArray,
     commands: JointArray,
     servos_on: bool,
+    servo_scale: JointArray,
     suspended: bool,
     step_index: u64,
     rng: ChaCha8Rng,
@@ -245,6 +246,7 @@ impl World {
             targets: stand,
             commands: stand,
             servos_on: true,
+            servo_scale: [1.0; NUM_JOINTS],
             suspended: false,
             step_index: 0,
             rng: ChaCha8Rng::seed_from_u64(0),
@@ -413,6 +415,31 @@ impl World {
         self.servos_on = on;
     }
 
+    /// Scales each servo's stiffness and damping (kp, kd) by a factor, e.g. for motor-parameter
+    /// spread in domain randomisation; kept across resets until set again. 1 = the config's gains.
+    pub fn set_servo_scale(&mut self, scale: &JointArray) -> Result<()> {
+        if let Some(i) = scale.iter().position(|k| !(k.is_finite() && *k > 0.0)) {
+            return Err(SimError::InvalidInput(format!(
+                "servo scale of {} must be positive, got {}",
+                Joint::ALL[i].name(),
+                scale[i]
+            )));
+        }
+        self.servo_scale = *scale;
+        Ok(())
+    }
+
+    /// Sets the turf's rolling-resistance coefficient (domain randomisation); kept across resets.
+    pub fn set_rolling_resistance(&mut self, c_rr: f64) -> Result<()> {
+        if !(c_rr.is_finite() && c_rr >= 0.0) {
+            return Err(SimError::InvalidInput(format!(
+                "rolling resistance must be ≥ 0, got {c_rr}"
+            )));
+        }
+        self.cfg.turf.rolling_resistance = c_rr;
+        Ok(())
+    }
+
     /// The latest sensor reading.
     pub fn sensors(&self) -> &Sensors {
         &self.sensors
@@ -478,8 +505,9 @@ impl World {
                 continue;
             }
             let g = self.cfg.gains_for(j);
+            let k = self.servo_scale[j.index()];
             let (kp, kd) = if self.servos_on {
-                (g.kp_nm_per_rad, g.kd_nms_per_rad)
+                (k * g.kp_nm_per_rad, k * g.kd_nms_per_rad)
             } else {
                 (0.0, 0.0)
             };
@@ -693,7 +721,9 @@ impl World {
             let g = self.cfg.gains_for(j);
             let limit = g.torque_limit_factor * self.desc.spec(j).effort;
             let i = j.index();
-            tau[i] = (g.kp_nm_per_rad * (self.targets[i] - q[i]) - g.kd_nms_per_rad * qd[i])
+            let k = self.servo_scale[i];
+            tau[i] = (k * g.kp_nm_per_rad * (self.targets[i] - q[i])
+                - k * g.kd_nms_per_rad * qd[i])
                 .clamp(-limit, limit);
         }
         tau
@@ -791,7 +821,9 @@ impl World {
     }
 
     /// Ground contact points and normal forces under each sole (left, right) over the last step:
-    /// (world point, N).
+    /// (point in that sole's own frame, N). The sole frame is the one of [`Self::sole_poses`];
+    /// points are taken in it directly (the collider's world pose is refreshed only by the next
+    /// physics step, so mapping through it would mix two instants).
     pub fn sole_contact_forces(&self) -> [Vec<(Vector3<f64>, f64)>; 2] {
         let dt = self.cfg.physics.dt_s;
         [0, 1].map(|i| {
@@ -801,11 +833,10 @@ impl World {
                 return out;
             };
             let sole_first = pair.collider1 == sole;
-            let pose = self.sets.colliders[sole].position();
             for m in pair.manifolds() {
                 for pt in &m.points {
                     let local = if sole_first { pt.local_p1 } else { pt.local_p2 };
-                    let p = v3(*pose * local);
+                    let p = v3(local);
                     let f = pt.data.impulse as f64 / dt;
                     if f > 0.0 {
                         out.push((p, f));

@@ -210,6 +210,23 @@ pub fn distance_outside_polygon(p: &Vector2<f64>, hull: &[Vector2<f64>]) -> f64 
     }
 }
 
+/// Distance of a point inside a convex polygon (counter-clockwise) to its nearest edge, m; 0 on
+/// or outside the boundary.
+pub fn margin_inside_polygon(p: &Vector2<f64>, hull: &[Vector2<f64>]) -> f64 {
+    if hull.len() < 3 || distance_outside_polygon(p, hull) > 0.0 {
+        return 0.0;
+    }
+    let n = hull.len();
+    (0..n)
+        .map(|i| {
+            let (a, b) = (hull[i], hull[(i + 1) % n]);
+            let e = b - a;
+            (e.x * (p.y - a.y) - e.y * (p.x - a.x)) / e.norm()
+        })
+        .fold(f64::INFINITY, f64::min)
+        .max(0.0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -258,5 +275,8 @@ mod tests {
             / (18.0f64).sqrt();
         assert!((distance_outside_polygon(&p, &h) - expected).abs() < 1e-12);
         assert!((distance_outside_polygon(&Vector2::new(-3.0, 0.0), &h) - 2.0).abs() < 1e-12);
+        // margin: the centre of the first square is 1 from its left and bottom edges
+        assert!((margin_inside_polygon(&Vector2::new(0.0, 0.0), &h) - 1.0).abs() < 1e-12);
+        assert_eq!(margin_inside_polygon(&p, &h), 0.0);
     }
 }

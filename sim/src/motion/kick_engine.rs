@@ -230,6 +230,11 @@ impl<'a> KickEngine<'a> {
         self.cycle as f64 * 0.01 >= self.duration()
     }
 
+    /// When the kick trajectory starts, s after the motion's start (shift + hold).
+    pub fn trajectory_start_s(&self) -> f64 {
+        self.t_kick
+    }
+
     /// The support side.
     pub fn support(&self) -> Side {
         self.support

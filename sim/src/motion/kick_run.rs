@@ -2,7 +2,8 @@
 
 use super::kick_engine::{KickEngine, KickSettings, KickTrajectory};
 use crate::balance::zmp::{
-    centre_of_pressure, convex_hull, distance_outside_polygon, ZmpEstimator, ZmpEstimatorConfig,
+    centre_of_pressure, convex_hull, distance_outside_polygon, margin_inside_polygon, ZmpEstimator,
+    ZmpEstimatorConfig,
 };
 use crate::error::Result;
 use crate::kinematics::{Kinematics, Side};
@@ -11,6 +12,20 @@ use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
+
+/// The per-cycle costs of a kick (what PI² needs), one per 10 ms cycle of the motion.
+#[derive(Clone, Debug, Serialize)]
+pub struct CycleCost {
+    /// Time since the motion started, s.
+    pub time_s: f64,
+    /// Time along the kick trajectory (negative before it starts), s.
+    pub trajectory_time_s: f64,
+    /// Distance of the contact ZMP outside the support polygon this cycle, m (0 inside; 0 without
+    /// ground contact).
+    pub zmp_outside_m: f64,
+    /// Joint effort: the sum over the leg servos of τ², N²·m².
+    pub effort: f64,
+}
 
 /// What one kick did.
 #[derive(Clone, Debug, Serialize)]
@@ -27,6 +42,9 @@ pub struct KickOutcome {
     pub direction_deg: f64,
     /// Largest distance of the contact-force ZMP outside the support polygon, m (0 = inside).
     pub max_zmp_outside_m: f64,
+    /// Smallest distance of the contact ZMP from the support sole's edge while on one foot, m
+    /// (0: it reached the edge, i.e. the foot tipped; NaN without single support).
+    pub min_zmp_margin_m: f64,
     /// Largest torso tilt, degrees.
     pub max_torso_tilt_deg: f64,
     /// Largest speed of the ball while the foot touches it, m/s.
@@ -46,6 +64,8 @@ pub struct KickOutcome {
     pub com_estimate_rms_m: [f64; 2],
     /// Simulated seconds.
     pub sim_seconds: f64,
+    /// Per-cycle costs while the motion runs.
+    pub cycles: Vec<CycleCost>,
 }
 
 const SOLE_HALF: (f64, f64) = (0.075, 0.0444);
@@ -104,6 +124,9 @@ pub fn run_kick(
     ];
     let (mut sq_shadow, mut sq_com) = ([0.0f64; 2], [0.0f64; 2]);
     let mut engine = KickEngine::new(kin, traj, kick, &stand, &q0, settings)?;
+    let mut cycles: Vec<CycleCost> = Vec::new();
+    let mut min_margin = f64::INFINITY;
+    let t_start = world.time();
     let support = engine.support();
     let mut cmd = stand;
     let (mut max_out, mut max_tilt, mut ball_speed) = (0.0f64, 0.0f64, 0.0f64);
@@ -158,13 +181,32 @@ pub fn run_kick(
         let ki = if kick == Side::Left { 0 } else { 1 };
         let kick_load: f64 = forces[ki].iter().map(|f| f.1).sum();
         let single = kick_load <= LOAD_THRESHOLD_N;
-        let all: Vec<_> = forces.iter().flatten().copied().collect();
+        // every contact point in the support sole's frame
+        let rel = world.sole_poses()[1 - ki].inverse() * world.sole_poses()[ki];
+        let all: Vec<_> = forces[1 - ki]
+            .iter()
+            .copied()
+            .chain(
+                forces[ki]
+                    .iter()
+                    .map(|(p, f)| ((rel * nalgebra::Point3::from(*p)).coords, *f)),
+            )
+            .collect();
         let cop = centre_of_pressure(&all);
         let est = engine.estimated_zmp();
         let mut true_zmp = Vector2::new(f64::NAN, f64::NAN);
         let mut row_out = f64::NAN;
+        let effort: f64 = if kicking {
+            let tau = world.servo_torques();
+            crate::joints::Joint::LEGS
+                .iter()
+                .map(|j| tau[j.index()] * tau[j.index()])
+                .sum()
+        } else {
+            0.0
+        };
         if let Some(c) = cop {
-            let p = in_sole_frame(world, support, &c);
+            let p = c.xy();
             true_zmp = p;
             let mut corners: Vec<Vector2<f64>> = sole_corners().to_vec();
             if !single {
@@ -177,8 +219,12 @@ pub fn run_kick(
                         .map(|q| (rel * nalgebra::Point3::new(q.x, q.y, 0.0)).xy().coords),
                 );
             }
-            let out = distance_outside_polygon(&p, &convex_hull(&corners));
+            let hull = convex_hull(&corners);
+            let out = distance_outside_polygon(&p, &hull);
             row_out = out;
+            if kicking && single {
+                min_margin = min_margin.min(margin_inside_polygon(&p, &hull));
+            }
             if kicking {
                 max_out = max_out.max(out);
             }
@@ -202,6 +248,15 @@ pub fn run_kick(
                 }
                 nsq += 1;
             }
+        }
+        if kicking {
+            let t = world.time() - t_start;
+            cycles.push(CycleCost {
+                time_s: t,
+                trajectory_time_s: t - engine.trajectory_start_s(),
+                zmp_outside_m: if row_out.is_finite() { row_out } else { 0.0 },
+                effort,
+            });
         }
         if let Some(t) = trace.as_deref_mut() {
             let b = world.ball_position();
@@ -242,6 +297,11 @@ pub fn run_kick(
         distance_m: d.xy().norm(),
         direction_deg: d.y.atan2(d.x).to_degrees(),
         max_zmp_outside_m: max_out,
+        min_zmp_margin_m: if min_margin.is_finite() {
+            min_margin
+        } else {
+            f64::NAN
+        },
         max_torso_tilt_deg: max_tilt,
         ball_speed_m_s: ball_speed,
         hit,
@@ -250,5 +310,6 @@ pub fn run_kick(
         zmp_estimate_rms_measured_m: rms(sq_shadow[1]),
         com_estimate_rms_m: [rms(sq_com[0]), rms(sq_com[1])],
         sim_seconds: world.time(),
+        cycles,
     })
 }
