@@ -13,6 +13,9 @@
 //!   seeds derived from (seed, index): the results do not depend on the thread count.
 #![warn(missing_docs)]
 
+#[cfg(feature = "python")]
+mod python;
+
 use nalgebra::Vector3;
 use nao_kick_sim::kinematics::{Kinematics, Side};
 use nao_kick_sim::motion::bezier::BezierKick;
