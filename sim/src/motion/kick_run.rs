@@ -69,6 +69,8 @@ pub struct KickOutcome {
 }
 
 const SOLE_HALF: (f64, f64) = (0.075, 0.0444);
+/// Half the sole box's thickness: its bottom face, where the ground contacts lie, m.
+const SOLE_HALF_Z: f64 = 0.015;
 /// A sole carrying less than this normal force does not count as support, N.
 const LOAD_THRESHOLD_N: f64 = 1.0;
 
@@ -186,9 +188,12 @@ pub fn run_kick(
         let all: Vec<_> = forces[1 - ki]
             .iter()
             .copied()
+            // a sole below the load threshold is not support: its light touch stays out of the
+            // centre of pressure as it stays out of the polygon
             .chain(
                 forces[ki]
                     .iter()
+                    .filter(|_| !single)
                     .map(|(p, f)| ((rel * nalgebra::Point3::from(*p)).coords, *f)),
             )
             .collect();
@@ -213,11 +218,11 @@ pub fn run_kick(
                 let kick_sole = world.sole_poses()[ki];
                 let support_sole = world.sole_poses()[1 - ki];
                 let rel = support_sole.inverse() * kick_sole;
-                corners.extend(
-                    sole_corners()
-                        .iter()
-                        .map(|q| (rel * nalgebra::Point3::new(q.x, q.y, 0.0)).xy().coords),
-                );
+                corners.extend(sole_corners().iter().map(|q| {
+                    (rel * nalgebra::Point3::new(q.x, q.y, -SOLE_HALF_Z))
+                        .xy()
+                        .coords
+                }));
             }
             let hull = convex_hull(&corners);
             let out = distance_outside_polygon(&p, &hull);
