@@ -15,6 +15,7 @@ mod kick_cmd;
 mod motor_cmd;
 mod optim_cmd;
 mod optimize_cmd;
+mod stats;
 
 #[derive(Parser)]
 #[command(
@@ -115,6 +116,9 @@ enum Command {
     /// Motor model identification: delay experiment, PT2 fit, prediction errors.
     #[command(subcommand)]
     Motor(motor_cmd::MotorCommand),
+    /// Normality statistics (Royston's H, Shapiro–Wilk) on a CSV file.
+    #[command(subcommand)]
+    Stats(StatsCommand),
     /// Plot the paper's Fig. 4 and Fig. 5 for the 2015 kick demonstration (SVG).
     PlotDmp {
         /// Demonstration CSV.
@@ -202,6 +206,106 @@ enum Command {
         #[arg(long, default_value_t = 3)]
         repeats: usize,
     },
+}
+
+#[derive(Subcommand)]
+enum StatsCommand {
+    /// Royston's H test for multivariate normality (as R's MVN package), one JSON object.
+    Royston {
+        /// Numeric CSV with a header row; every column is a variable.
+        #[arg(long)]
+        csv: PathBuf,
+        /// Significance level.
+        #[arg(long, default_value_t = 0.05)]
+        alpha: f64,
+        /// Use Shapiro–Wilk for every variable (no Shapiro–Francia switch at kurtosis > 3).
+        #[arg(long)]
+        no_francia: bool,
+    },
+    /// Shapiro–Wilk W and p per column (AS R94), one JSON object.
+    ShapiroWilk {
+        /// Numeric CSV with a header row.
+        #[arg(long)]
+        csv: PathBuf,
+    },
+}
+
+/// Reads a numeric CSV with a header: (column names, rows).
+fn read_numeric_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>)> {
+    let mut r =
+        csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let names: Vec<String> = r
+        .headers()
+        .with_context(|| format!("{}: header", path.display()))?
+        .iter()
+        .map(str::to_string)
+        .collect();
+    let mut rows = Vec::new();
+    for (i, rec) in r.records().enumerate() {
+        let line = i + 2;
+        let rec = rec.with_context(|| format!("{}: line {line}", path.display()))?;
+        let row = rec
+            .iter()
+            .enumerate()
+            .map(|(j, v)| {
+                v.trim().parse::<f64>().map_err(|_| {
+                    anyhow::anyhow!(
+                        "{}: line {line}, column `{}`: `{v}` is not a number",
+                        path.display(),
+                        names.get(j).map_or("?", |s| s.as_str())
+                    )
+                })
+            })
+            .collect::<Result<Vec<f64>>>()?;
+        rows.push(row);
+    }
+    if rows.is_empty() {
+        bail!("{}: no data rows", path.display());
+    }
+    Ok((names, rows))
+}
+
+fn run_stats(cmd: StatsCommand) -> Result<()> {
+    match cmd {
+        StatsCommand::Royston {
+            csv,
+            alpha,
+            no_francia,
+        } => {
+            if !(alpha > 0.0 && alpha < 1.0) {
+                bail!("--alpha must be in (0, 1), got {alpha}");
+            }
+            let (names, rows) = read_numeric_csv(&csv)?;
+            let r = stats::royston(&rows, alpha, !no_francia)
+                .with_context(|| format!("{}", csv.display()))?;
+            let w: serde_json::Map<String, serde_json::Value> = names
+                .iter()
+                .zip(&r.w)
+                .map(|(n, (w, sf))| {
+                    (
+                        n.clone(),
+                        serde_json::json!({"W": w, "shapiro_francia": sf}),
+                    )
+                })
+                .collect();
+            println!(
+                "{}",
+                serde_json::json!({"H": r.h, "e": r.e, "p": r.p, "normal": r.normal, "alpha": alpha, "n": rows.len(), "variables": w})
+            );
+        }
+        StatsCommand::ShapiroWilk { csv } => {
+            let (names, rows) = read_numeric_csv(&csv)?;
+            let mut out = serde_json::Map::new();
+            for (j, n) in names.iter().enumerate() {
+                let col: Vec<f64> = rows.iter().map(|r| r[j]).collect();
+                let (w, p) = stats::shapiro_wilk(&col)
+                    .with_context(|| format!("{}: column `{n}`", csv.display()))?;
+                out.insert(n.clone(), serde_json::json!({"W": w, "p": p}));
+            }
+            println!("{}", serde_json::Value::Object(out));
+        }
+    }
+    Ok(())
 }
 
 fn load_world_config(path: &Option<PathBuf>) -> Result<WorldConfig> {
@@ -337,6 +441,7 @@ fn main() -> Result<()> {
             );
         }
         Command::Motor(cmd) => motor_cmd::run(cmd, &cfg)?,
+        Command::Stats(cmd) => run_stats(cmd)?,
         Command::Bbob {
             function,
             dim,

@@ -239,3 +239,48 @@ fn motor_tools_reject_a_bad_recording_with_line_and_column() {
         "{err}"
     );
 }
+
+#[test]
+fn stats_royston_prints_h_e_p_and_normal_for_a_csv_and_names_a_bad_cell() {
+    let iris =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/reference/stats/iris_setosa.csv");
+    let out = nao_kick()
+        .args(["stats", "royston", "--csv"])
+        .arg(&iris)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // values.md: H 31.518027, e 3.923160, p 2.187653e-6 (5 digits)
+    assert!(
+        (v["H"].as_f64().unwrap() - 31.518027).abs() < 31.518027 * 5e-6,
+        "{v}"
+    );
+    assert!(
+        (v["e"].as_f64().unwrap() - 3.923160).abs() < 3.92316 * 5e-6,
+        "{v}"
+    );
+    assert!(
+        (v["p"].as_f64().unwrap() - 2.187653e-6).abs() < 2.187653e-6 * 5e-6,
+        "{v}"
+    );
+    assert_eq!(v["normal"], false);
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(&bad, "a,b\n1,2\n3,x\n").unwrap();
+    let out = nao_kick()
+        .args(["stats", "royston", "--csv"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("line 3") && err.contains("column `b`"),
+        "{err}"
+    );
+}
