@@ -548,7 +548,7 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
     let kick_rate = |threads: usize| -> Result<f64> {
         let batch =
             nao_kick_env::BatchEvaluator::new(nao_kick_env::KickEnvConfig::default(), threads)?;
-        let xs = vec![vec![0.0; batch.action_dim()]; 8];
+        let xs = vec![vec![0.0; batch.action_dim()]; 24];
         let t0 = Instant::now();
         let r = batch.evaluate(&xs, 1)?;
         if r.iter().any(|v| !v.reward.is_finite()) {

@@ -21,7 +21,7 @@ import nao_kick
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--kicks", type=int, default=16)
+    p.add_argument("--kicks", type=int, default=48)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--rust-bin", default=None, help="nao-kick binary, to add the Rust-side figure (nao-kick bench --json)")
     a = p.parse_args()
