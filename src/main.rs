@@ -10,6 +10,7 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+mod compare_cmd;
 mod dmp_cmd;
 mod kick_cmd;
 mod motor_cmd;
@@ -116,6 +117,15 @@ enum Command {
     /// Motor model identification: delay experiment, PT2 fit, prediction errors.
     #[command(subcommand)]
     Motor(motor_cmd::MotorCommand),
+    /// The paper's evaluation: hand-crafted, imitated and learned kicks (Tables 3–4, Figs. 6–7).
+    Compare {
+        /// Experiment file (configs/experiments/*.toml); the shipped paper.toml when absent.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Output folder (report.md, table3.csv, table4.csv, figures; learned kicks in jobs/).
+        #[arg(long, default_value = "runs/compare")]
+        out: PathBuf,
+    },
     /// Normality statistics (Royston's H, Shapiro–Wilk) on a CSV file.
     #[command(subcommand)]
     Stats(StatsCommand),
@@ -442,6 +452,7 @@ fn main() -> Result<()> {
         }
         Command::Motor(cmd) => motor_cmd::run(cmd, &cfg)?,
         Command::Stats(cmd) => run_stats(cmd)?,
+        Command::Compare { config, out } => compare_cmd::run(config.as_deref(), &out)?,
         Command::Bbob {
             function,
             dim,

@@ -326,6 +326,7 @@ mod tests {
     const FIVE: f64 = 5e-6;
 
     #[test]
+    #[allow(clippy::approx_constant)] // 3.14 is a data value of the reference vector
     fn shapiro_wilk_matches_the_reference_vectors_to_five_digits() {
         let x = [
             0.11, 7.87, 4.61, 10.14, 7.95, 3.14, 0.46, 4.43, 0.21, 4.75, 0.71, 1.52, 3.24, 0.93,
@@ -434,6 +435,7 @@ mod tests {
             }
         }
         let (fn_, fr) = (normal_ok as f64 / reps as f64, ring_ok as f64 / reps as f64);
+        println!("bivariate normal judged normal: {fn_}; ring judged normal: {fr}");
         assert!(fn_ >= 0.9, "normal judged normal in {fn_}");
         assert!(fr <= 0.2, "ring judged normal in {fr}");
     }
