@@ -1,6 +1,5 @@
 //! `nao-kick optimize --config JOB.toml --out DIR [--resume DIR]`: search the kick's DMP weights.
 
-use crate::optim_cmd::ProgressObserver;
 use anyhow::{bail, Context, Result};
 use nao_kick_env::{KickContext, KickEnv, KickEnvConfig};
 use nao_kick_optim::cmaes::{CmaEs, CmaOptions};
@@ -141,6 +140,63 @@ thread_local! {
     static ENV: std::cell::RefCell<Option<(String, KickEnv)>> = const { std::cell::RefCell::new(None) };
 }
 
+/// Kicks run by `episode` and how many of them fell (for the progress bar's fall rate).
+static EPISODES: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+static FALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// The job's progress bar: generation, evaluations, best distance, this generation's fall rate,
+/// ETA.
+struct KickProgress {
+    bar: indicatif::ProgressBar,
+    seen: (usize, usize),
+}
+
+impl KickProgress {
+    fn new(total: u64) -> Self {
+        let bar = indicatif::ProgressBar::new(total);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} evals  {msg}  ETA {eta}",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
+        );
+        let seen = (
+            EPISODES.load(std::sync::atomic::Ordering::Relaxed),
+            FALLS.load(std::sync::atomic::Ordering::Relaxed),
+        );
+        KickProgress { bar, seen }
+    }
+}
+
+impl nao_kick_optim::runner::Observer for KickProgress {
+    fn on_generation(&mut self, r: &GenerationRecord, _values: &[f64]) {
+        let (e, f) = (
+            EPISODES.load(std::sync::atomic::Ordering::Relaxed),
+            FALLS.load(std::sync::atomic::Ordering::Relaxed),
+        );
+        let (de, df) = (e - self.seen.0, f - self.seen.1);
+        self.seen = (e, f);
+        self.bar.set_position(r.evaluations as u64);
+        self.bar.set_message(format!(
+            "gen {}  best reward {:.3} (≈ distance, m)  falls {:.0} %",
+            r.generation,
+            -r.best_so_far,
+            if de > 0 {
+                100.0 * df as f64 / de as f64
+            } else {
+                0.0
+            }
+        ));
+    }
+}
+
+impl Drop for KickProgress {
+    fn drop(&mut self) {
+        self.bar.finish_and_clear();
+    }
+}
+
 /// Mean reward of `x` over the settings' contexts in this thread's env, each reset with `seed`,
 /// and the step result of the last context.
 pub fn episode(x: &[f64], seed: u64, st: &EvalSettings) -> (f64, nao_kick_env::StepResult) {
@@ -171,6 +227,10 @@ pub fn episode(x: &[f64], seed: u64, st: &EvalSettings) -> (f64, nao_kick_env::S
             let r = env
                 .step(x)
                 .expect("actions from the optimiser have the right length and are finite");
+            EPISODES.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            if r.info.outcome.as_ref().is_none_or(|o| o.fell.is_some()) {
+                FALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
             sum += r.reward;
             last = Some(r);
         }
@@ -233,7 +293,7 @@ pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
         budget: u64,
     ) -> Result<nao_kick_optim::runner::RunOutcome> {
         let mut log = CsvLog::new(&out.join("generations.csv"), history);
-        let mut bar = ProgressObserver::new(budget);
+        let mut bar = KickProgress::new(budget);
         let observers: &mut [&mut dyn nao_kick_optim::runner::Observer] = &mut [&mut log, &mut bar];
         Ok(runner::run(
             opt,

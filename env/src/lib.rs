@@ -81,6 +81,9 @@ pub struct KickEnvConfig {
     pub world: WorldConfig,
     /// The hand-crafted kick whose DMP imitation centres the action space.
     pub base_kick: BezierKick,
+    /// A DMP kick file (e.g. a learned kick from a run folder) that centres the action space
+    /// instead of the imitation of `base_kick`.
+    pub base_dmp: Option<DmpKickFile>,
     /// DMP settings of the imitation.
     pub dmp: DmpSettings,
     /// Action mapping.
@@ -115,6 +118,7 @@ impl Default for KickEnvConfig {
                 final_phase: 0.1,
                 ..DmpSettings::default()
             },
+            base_dmp: None,
             action: ActionMode::Offset { scale: 0.5 },
             reward: RewardConfig::default(),
             leg: Side::Right,
@@ -210,7 +214,10 @@ impl KickEnv {
         let nominal_rr = cfg.world.turf.rolling_resistance;
         let world = World::new(&cfg.world)?;
         let kin = Kinematics::new(world.description())?;
-        let base = DmpKick::imitate(&cfg.base_kick, &cfg.dmp)?.file;
+        let base = match &cfg.base_dmp {
+            Some(f) => DmpKick::new(f.clone())?.file,
+            None => DmpKick::imitate(&cfg.base_kick, &cfg.dmp)?.file,
+        };
         let n = base.dmp.settings.n_weights;
         let scales = base
             .dmp

@@ -12,6 +12,7 @@ use nao_kick_optim::cmaes::{CmaEs, CmaOptions};
 use nao_kick_optim::pibb::{CovarianceUpdate, Pibb, PibbOptions};
 use nao_kick_sim::kinematics::Side;
 use nao_kick_sim::motion::bezier::BezierKick;
+use nao_kick_sim::motion::dmp_kick::DmpKick;
 use nao_kick_sim::WorldConfig;
 use numpy::{
     IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
@@ -164,8 +165,20 @@ impl Options {
                         .map_err(|e| bad(e.to_string()))?;
                 }
                 ("kick", OptionValue::Text(p)) => {
-                    cfg.base_kick = BezierKick::from_file(std::path::Path::new(p))
-                        .map_err(|e| bad(e.to_string()))?;
+                    // a Bézier kick (imitated) or a DMP kick file (e.g. a run folder's best_kick.toml)
+                    let path = std::path::Path::new(p);
+                    let text =
+                        std::fs::read_to_string(path).map_err(|e| bad(format!("{p}: {e}")))?;
+                    if text.contains("[dmp") {
+                        cfg.base_dmp = Some(
+                            DmpKick::from_file(path)
+                                .map_err(|e| bad(e.to_string()))?
+                                .file,
+                        );
+                    } else {
+                        cfg.base_kick =
+                            BezierKick::from_file(path).map_err(|e| bad(e.to_string()))?;
+                    }
                 }
                 _ => return Err(bad("has the wrong type".into())),
             }

@@ -109,8 +109,20 @@ def test_the_command_lines_config_and_kick_files_load():
     env = nao_kick.KickEnv(world=str(ROOT / "configs/world.toml"), kick=str(ROOT / "configs/kicks/sim_forward.toml"))
     env.reset(seed=0)
     assert env.step(np.zeros(env.action_space.shape))[1] > 0.3
-    text = env.kick_file(np.zeros(env.action_space.shape))
+    a = np.full(env.action_space.shape, 0.3)
+    text = env.kick_file(a)
     assert "[dmp" in text and "weights" in text
+    # the kick file (as a run folder's best_kick.toml) centres a new env: its zero action is `a`
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "best_kick.toml"
+        path.write_text(text)
+        env2 = nao_kick.KickEnv(kick=str(path))
+        assert np.allclose(env2.rust.base_weights(), env.rust.weights_for(a))
+        env.reset(seed=0)
+        env2.reset(seed=0)
+        assert env2.step(np.zeros(90))[1] == pytest.approx(env.step(a)[1], abs=1e-9)
 
 
 def test_a_reset_context_moves_the_ball_and_a_slower_kick_goes_less_far():

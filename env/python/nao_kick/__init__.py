@@ -15,7 +15,9 @@ the support polygon.
 Options (keyword arguments everywhere): ``leg`` ("right"/"left"), ``ball_noise_m``,
 ``motor_spread``, ``turf_spread``, ``ball_offset_m`` (x, y), ``speed``, ``action``
 ("offset"/"raw"), ``action_scale``, ``world`` (a world TOML, as ``nao-kick --world``), ``kick``
-(a Bézier kick TOML, as ``nao-kick kick --kick``), ``max_roll_s``, ``n_weights``.
+(a kick file as ``nao-kick kick --kick`` takes: a Bézier kick, imitated, or a DMP kick file such
+as a run folder's ``best_kick.toml``, which then centres the action space), ``max_roll_s``,
+``n_weights``.
 """
 
 from __future__ import annotations
