@@ -771,7 +771,7 @@ fn report_md(
     let _ = writeln!(s, "# Kick comparison (nao-kick compare)\n");
     let _ = writeln!(
         s,
-        "Experiment `{name}`: seed {}, {} kicks per kick and leg / setting on {} threads; variation per kick: ball ±{} cm (uniform), leg servo kp/kd × U(1 ± {}), joint-angle noise σ = {} rad, IMU noise σ = {}. Royston's H on the ball rest positions (x, y), α = {}. The robot kicks along +x from its stand; x and y are measured from where the ball lay.\n",
+        "Experiment `{name}`: seed {}, {} kicks per kick and leg / setting on {} threads; variation per kick: ball ±{} cm (uniform), leg servo kp/kd × U(1 ± {}), joint-angle noise σ = {} rad, IMU noise σ = {}. Royston's H on the ball rest positions (x, y), α = {}. As in the paper the robot stands at the side line and kicks into the field: x points into the field along the kick direction, y to the left, both measured from where the ball lay (no field lines are simulated).\n",
         e.seed, e.trials, e.threads, e.ball_noise_m * 100.0, e.motor_spread, e.joint_noise_rad, e.imu_noise, e.alpha
     );
     let _ = writeln!(s, "Kicks:\n");

@@ -72,6 +72,12 @@ fn a_context_moves_the_ball_and_the_kick_follows_it() {
     let r = env.step(&zero).unwrap();
     let o = r.info.outcome.as_ref().unwrap();
     assert!(o.hit && o.fell.is_none(), "{o:?}");
+    // the foot meets the ball at strike speed (the DMP's goal velocity is ≈ 2.3 m/s; the
+    // lagging servos reach less): above 1 m/s, below 3
+    assert!(
+        o.foot_contact_speed_m_s > 1.0 && o.foot_contact_speed_m_s < 3.0,
+        "{o:?}"
+    );
     assert_eq!(r.info.context, c);
     // a slower kick goes less far
     env.reset_with(

@@ -219,6 +219,7 @@ fn info_dict<'py>(py: Python<'py>, r: &StepResult) -> PyResult<Bound<'py, PyDict
             d.set_item("min_zmp_margin_m", o.min_zmp_margin_m)?;
             d.set_item("max_torso_tilt_deg", o.max_torso_tilt_deg)?;
             d.set_item("ball_speed_m_s", o.ball_speed_m_s)?;
+            d.set_item("foot_contact_speed_m_s", o.foot_contact_speed_m_s)?;
         }
         None => {
             d.set_item("fell", true)?;

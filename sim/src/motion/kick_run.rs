@@ -49,6 +49,9 @@ pub struct KickOutcome {
     pub max_torso_tilt_deg: f64,
     /// Largest speed of the ball while the foot touches it, m/s.
     pub ball_speed_m_s: f64,
+    /// Speed of the kick sole over the cycle in which the foot met the ball, m/s (0 without a
+    /// hit).
+    pub foot_contact_speed_m_s: f64,
     /// Whether the foot touched the ball.
     pub hit: bool,
     /// RMS difference of estimated and true ZMP while the robot is on one foot, m: the
@@ -134,6 +137,7 @@ pub fn run_kick(
     let (mut max_out, mut max_tilt, mut ball_speed) = (0.0f64, 0.0f64, 0.0f64);
     let mut fell = None;
     let mut hit = false;
+    let mut foot_speed = 0.0f64;
     let (mut sq, mut nsq) = (0.0, 0usize);
     if let Some(t) = trace.as_deref_mut() {
         t.push_str("time_s,zmp_ref_x,zmp_ref_y,zmp_est_x,zmp_est_y,zmp_true_x,zmp_true_y,com_target_x,com_target_y,kick_foot_x,kick_foot_y,kick_foot_z,ball_x,ball_y,ball_z,torso_tilt_deg,single_support,kick_sole_x,kick_sole_y,kick_sole_z,torso_roll_deg,torso_pitch_deg,zmp_outside_m\n");
@@ -165,10 +169,15 @@ pub fn run_kick(
             cmd = stand;
         }
         let b_before = world.ball_position();
+        let ki_sole = if kick == Side::Left { 0 } else { 1 };
+        let foot_before = world.sole_poses()[ki_sole].translation.vector;
         world.control_step(&cmd)?;
         let bv = world.ball_velocity().norm();
         if (world.ball_position() - b_before).norm() > 1e-4 && !hit {
             hit = true;
+            // the kick sole's speed over the cycle in which the ball started to move
+            let foot_after = world.sole_poses()[ki_sole].translation.vector;
+            foot_speed = (foot_after - foot_before).norm() / world.config().physics.control_dt_s;
         }
         if kicking && hit {
             ball_speed = ball_speed.max(bv);
@@ -309,6 +318,7 @@ pub fn run_kick(
         },
         max_torso_tilt_deg: max_tilt,
         ball_speed_m_s: ball_speed,
+        foot_contact_speed_m_s: foot_speed,
         hit,
         zmp_estimate_rms_m: rms(sq),
         zmp_estimate_rms_model_m: rms(sq_shadow[0]),
