@@ -129,14 +129,7 @@ impl Experiment {
             match k.kind.as_str() {
                 "bezier" | "imitation" | "dmp" => {
                     if let Some(f) = &k.file {
-                        let p = base.join(f);
-                        if !p.is_file() {
-                            return Err(bad(
-                                &field,
-                                format!("kick file {} does not exist", p.display()),
-                            ));
-                        }
-                        k.file = Some(p);
+                        k.file = Some(existing(base, f, "kick").map_err(|why| bad(&field, why))?);
                     } else if k.kind == "dmp" {
                         return Err(bad(&field, "a `dmp` kick needs `file`".into()));
                     }
@@ -145,14 +138,7 @@ impl Experiment {
                     let Some(j) = &k.job else {
                         return Err(bad(&field, "a `learned` kick needs `job`".into()));
                     };
-                    let p = base.join(j);
-                    if !p.is_file() {
-                        return Err(bad(
-                            &field,
-                            format!("job file {} does not exist", p.display()),
-                        ));
-                    }
-                    k.job = Some(p);
+                    k.job = Some(existing(base, j, "job").map_err(|why| bad(&field, why))?);
                 }
                 other => {
                     return Err(bad(
@@ -187,12 +173,33 @@ impl Experiment {
     }
 }
 
+/// `base/path` when that file exists; else why not.
+fn existing(base: &Path, path: &Path, what: &str) -> std::result::Result<PathBuf, String> {
+    let p = base.join(path);
+    if p.is_file() {
+        Ok(p)
+    } else {
+        Err(format!("{what} file {} does not exist", p.display()))
+    }
+}
+
 fn parse_leg(s: &str) -> Result<Side> {
     match s {
         "left" => Ok(Side::Left),
         "right" => Ok(Side::Right),
         other => bail!("leg must be left or right, got `{other}`"),
     }
+}
+
+/// The Bézier kick in `file`, or the shipped one.
+fn bezier_of(file: Option<&Path>) -> Result<BezierKick> {
+    Ok(match file {
+        Some(f) => BezierKick::from_file(f)?,
+        None => BezierKick::from_toml_str(
+            DEFAULT_SIM_KICK,
+            "<embedded configs/kicks/sim_forward.toml>",
+        )?,
+    })
 }
 
 /// A kick ready to run: how to build its trajectory for a context.
@@ -579,13 +586,7 @@ pub fn run(config: Option<&Path>, out: &Path) -> Result<()> {
     for k in &e.kicks {
         let (p, source) = match k.kind.as_str() {
             "bezier" => {
-                let b = match &k.file {
-                    Some(f) => BezierKick::from_file(f)?,
-                    None => BezierKick::from_toml_str(
-                        DEFAULT_SIM_KICK,
-                        "<embedded configs/kicks/sim_forward.toml>",
-                    )?,
-                };
+                let b = bezier_of(k.file.as_deref())?;
                 (
                     Prepared::Bezier(b),
                     k.file
@@ -596,13 +597,7 @@ pub fn run(config: Option<&Path>, out: &Path) -> Result<()> {
                 )
             }
             "imitation" => {
-                let b = match &k.file {
-                    Some(f) => BezierKick::from_file(f)?,
-                    None => BezierKick::from_toml_str(
-                        DEFAULT_SIM_KICK,
-                        "<embedded configs/kicks/sim_forward.toml>",
-                    )?,
-                };
+                let b = bezier_of(k.file.as_deref())?;
                 let d = DmpKick::imitate(&b, &kick_dmp_settings())?;
                 (
                     Prepared::Dmp(d.file),
