@@ -140,3 +140,71 @@ fn on_the_simulated_robot_the_model_predicts_30_ms_ahead_at_the_papers_accuracy_
         );
     }
 }
+
+/// The effect chain (motor model + the simulator's effect configs) reproduces what the simulator
+/// does with the same effect: step responses of LKneePitch on the hung-up robot, recorded with
+/// one effect switched on in the world config, against the chain's prediction with the plain
+/// fit (from effect-free data) plus that effect. Each effect must cut the prediction error at
+/// least 3× against the plain fit (it is what the gap workflow relies on).
+#[test]
+fn the_effect_chain_reproduces_the_simulators_effects_on_step_responses() {
+    use nao_kick_sim::effects::EffectSet;
+    use nao_kick_sim::motor::chain::JointModel;
+    let j = Joint::LKneePitch;
+    let heights = [0.05, 0.15, 0.3];
+    let clean = simulate_step_responses(&WorldConfig::embedded(), &[j], &heights).unwrap();
+    let plain = fit_joint(&clean, j, 0.03, 1).unwrap().params;
+    let disc = Discretisation::default();
+    let effects = [
+        "delay = { delay_s = 0.05 }",
+        "backlash = { width_rad = 0.03 }",
+        "sensor_offset = { offset_rad = 0.02 }",
+        "gain = { k = 0.9 }",
+        "velocity_limit = { v_pos_rad_s = 38.82, v_neg_rad_s = 1.5 }",
+    ];
+    for e in effects {
+        let text = DEFAULT_WORLD_TOML.replacen(
+            "\n[actuator.joints.LKneePitch]\n",
+            &format!("\n[actuator.joints.LKneePitch]\n{e}\n"),
+            1,
+        );
+        // the shipped LKneePitch entry already names a velocity limit; a second one replaces it
+        let text = if e.starts_with("velocity_limit") {
+            text.replacen(
+                "velocity_limit = { v_pos_rad_s = 38.82, v_neg_rad_s = 38.82 }\n",
+                "",
+                1,
+            )
+        } else {
+            text
+        };
+        let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
+        let data = simulate_step_responses(&cfg, &[j], &heights).unwrap();
+        let set: EffectSet = toml::from_str(e).unwrap();
+        let with = JointModel {
+            motor: plain,
+            effects: set,
+        };
+        let without = JointModel::plain(plain);
+        let (mut e_with, mut e_without, mut n) = (0.0, 0.0, 0usize);
+        for tr in &data.trials {
+            let s = &tr.joints[&j];
+            let a = with.predict(&disc, &s.command, s.measured[0]);
+            let b = without.predict(&disc, &s.command, s.measured[0]);
+            for i in 0..s.measured.len() {
+                e_with += (a[i] - s.measured[i]).powi(2);
+                e_without += (b[i] - s.measured[i]).powi(2);
+                n += 1;
+            }
+        }
+        let (rw, ro) = (
+            (e_with / n as f64).sqrt().to_degrees(),
+            (e_without / n as f64).sqrt().to_degrees(),
+        );
+        println!("{e}: RMS with the effect {rw:.3}°, without {ro:.3}°");
+        assert!(
+            rw * 3.0 < ro,
+            "{e}: RMS with the effect {rw:.3}°, without {ro:.3}°"
+        );
+    }
+}

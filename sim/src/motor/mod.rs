@@ -1,5 +1,6 @@
 //! The motor model, the recorded-data format and motor identification.
 
+pub mod chain;
 pub mod data;
 pub mod identify;
 pub mod model;

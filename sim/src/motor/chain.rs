@@ -1,0 +1,263 @@
+//! The motor model with the simulator's actuator effects on it: what a joint's reading should be
+//! for a command sequence, given the PT2 motor parameters and an [`EffectSet`] (the same effect
+//! configs the simulator runs). This is the prediction that the gap workflow compares with
+//! measured data, so that every effect it adds to a model is one the simulator can run.
+//!
+//! Stages, in the simulator's order: gain on the command → dead time → rate limit (the effect's
+//! v_pos / v_neg replace the motor's symmetric V_max) → second-order lag → gear play (backlash)
+//! → sensor offset → quantisation. Coulomb friction and noise have no deterministic counterpart
+//! here and are ignored (documented; the workflow does not offer them as predictions).
+
+use super::model::{Discretisation, MotorParams};
+use crate::effects::EffectSet;
+
+/// One joint's model: motor parameters and the effects on top.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointModel {
+    /// T, D, K, V_max and the dead time (overridden by an enabled `delay` effect).
+    pub motor: MotorParams,
+    /// The actuator effects.
+    pub effects: EffectSet,
+}
+
+impl JointModel {
+    /// A model without effects.
+    pub fn plain(motor: MotorParams) -> Self {
+        JointModel {
+            motor,
+            effects: EffectSet::default(),
+        }
+    }
+
+    /// The dead time in force, s.
+    pub fn delay_s(&self) -> f64 {
+        self.effects
+            .delay
+            .as_ref()
+            .filter(|d| d.enabled)
+            .map_or(self.motor.delay_s, |d| d.delay_s)
+    }
+
+    /// Predicted readings for commands sent at each tick, starting at rest with the reading
+    /// `y0` (commands before tick 0 hold still).
+    pub fn predict(&self, disc: &Discretisation, commands: &[f64], y0: f64) -> Vec<f64> {
+        let e = &self.effects;
+        let gain = e.gain.as_ref().filter(|g| g.enabled).map_or(1.0, |g| g.k);
+        let (v_pos, v_neg) = e
+            .velocity_limit
+            .as_ref()
+            .filter(|v| v.enabled)
+            .map_or((self.motor.v_max_rad_s, self.motor.v_max_rad_s), |v| {
+                (v.v_pos_rad_s, v.v_neg_rad_s)
+            });
+        let half_play = e
+            .backlash
+            .as_ref()
+            .filter(|b| b.enabled)
+            .map_or(0.0, |b| 0.5 * b.width_rad);
+        let offset = e
+            .sensor_offset
+            .as_ref()
+            .filter(|o| o.enabled)
+            .map_or(0.0, |o| o.offset_rad);
+        let quantum = e
+            .quantisation
+            .as_ref()
+            .filter(|q| q.enabled)
+            .map_or(0.0, |q| q.step_rad);
+        let p = &self.motor;
+        let read = |y: f64| {
+            let r = y + offset;
+            if quantum > 0.0 {
+                (r / quantum).round() * quantum
+            } else {
+                r
+            }
+        };
+        if commands.is_empty() {
+            return Vec::new();
+        }
+        // the joint at rest: the reading minus the offset; the lag holds the command that keeps it
+        let q0 = y0 - offset;
+        let hold = if p.k * gain != 0.0 {
+            q0 / (p.k * gain)
+        } else {
+            0.0
+        };
+        let transport = (self.delay_s() - disc.control_dt).max(0.0);
+        let whole = (transport / disc.control_dt + 1e-9).floor() as isize;
+        let frac = (transport / disc.control_dt - whole as f64).max(0.0);
+        let input = |k: isize| -> f64 {
+            if k < 0 {
+                hold
+            } else {
+                commands[k as usize]
+            }
+        };
+        let (mut y, mut x, mut out_q) = (q0, 0.0f64, q0);
+        let inv_t = 1.0 / p.t_s;
+        let mut run = |u: f64, dt: f64, y: &mut f64, x: &mut f64, o: &mut f64| {
+            if dt <= 0.0 {
+                return;
+            }
+            let n = ((dt / disc.substep).round() as usize).max(1);
+            let h = dt / n as f64;
+            for _ in 0..n {
+                *x += h * inv_t * (p.k * gain * u - *y - 2.0 * p.d * *x);
+                let v = (*x * inv_t).clamp(-v_neg, v_pos);
+                *x = v * p.t_s;
+                *y += h * v;
+                if *y - *o > half_play {
+                    *o = *y - half_play;
+                } else if *o - *y > half_play {
+                    *o = *y + half_play;
+                }
+            }
+        };
+        let mut out = Vec::with_capacity(commands.len());
+        out.push(read(out_q));
+        for i in 1..commands.len() as isize {
+            let a = input(i - 2 - whole);
+            let b = input(i - 1 - whole);
+            if frac > 1e-9 {
+                run(a, frac * disc.control_dt, &mut y, &mut x, &mut out_q);
+                run(
+                    b,
+                    (1.0 - frac) * disc.control_dt,
+                    &mut y,
+                    &mut x,
+                    &mut out_q,
+                );
+            } else {
+                run(b, disc.control_dt, &mut y, &mut x, &mut out_q);
+            }
+            out.push(read(out_q));
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::effects::{Backlash, Delay, Gain, SensorOffset, VelocityLimit};
+    use crate::motor::model::simulate;
+
+    fn motor() -> MotorParams {
+        MotorParams {
+            t_s: 0.02,
+            d: 1.2,
+            k: 1.0,
+            v_max_rad_s: 6.0,
+            delay_s: 0.03,
+        }
+    }
+
+    fn steps() -> Vec<f64> {
+        let mut u = vec![0.1; 10];
+        u.extend(vec![0.4; 40]);
+        u.extend(vec![-0.2; 40]);
+        u
+    }
+
+    #[test]
+    fn without_effects_the_chain_is_the_plain_motor_model() {
+        let disc = Discretisation::default();
+        let a = JointModel::plain(motor()).predict(&disc, &steps(), 0.1);
+        let b = simulate(&motor(), &disc, &steps(), 0.1);
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-12, "{x} vs {y}");
+        }
+    }
+
+    #[test]
+    fn each_effect_changes_the_prediction_the_way_it_should() {
+        let disc = Discretisation::default();
+        let u = steps();
+        let base = JointModel::plain(motor()).predict(&disc, &u, 0.1);
+        let with = |e: EffectSet| {
+            JointModel {
+                motor: motor(),
+                effects: e,
+            }
+            .predict(&disc, &u, 0.1)
+        };
+        // offset: y0 is a reading, so the joint starts 0.02 lower and is pulled to the command;
+        // once that start has decayed every reading sits 0.02 above the plain model's
+        let off = with(EffectSet {
+            sensor_offset: Some(SensorOffset {
+                enabled: true,
+                offset_rad: 0.02,
+            }),
+            ..Default::default()
+        });
+        // (tolerance 1e-4 rad: the start's difference decays with the slow pole, ≈ 37 ms here)
+        for i in (45..50).chain(85..90) {
+            assert!(
+                (off[i] - base[i] - 0.02).abs() < 1e-4,
+                "tick {i}: {} vs {}",
+                off[i],
+                base[i]
+            );
+        }
+        assert_eq!(off[0], 0.1);
+        // gain: the steady state scales
+        let g = with(EffectSet {
+            gain: Some(Gain {
+                enabled: true,
+                k: 0.9,
+            }),
+            ..Default::default()
+        });
+        assert!(
+            (g[49] - 0.9 * 0.4).abs() < 0.01 && (base[49] - 0.4).abs() < 0.01,
+            "{} {}",
+            g[49],
+            base[49]
+        );
+        // delay: 10 ms more shifts the response one tick later
+        let d = with(EffectSet {
+            delay: Some(Delay {
+                enabled: true,
+                delay_s: 0.04,
+                sensor_s: 0.0,
+            }),
+            ..Default::default()
+        });
+        for i in 12..80 {
+            assert!((d[i + 1] - base[i]).abs() < 1e-9, "tick {i}");
+        }
+        // one-sided rate limit: the falling step is slower, the rising one not
+        let v = with(EffectSet {
+            velocity_limit: Some(VelocityLimit {
+                enabled: true,
+                v_pos_rad_s: 6.0,
+                v_neg_rad_s: 2.0,
+            }),
+            ..Default::default()
+        });
+        assert!((v[20] - base[20]).abs() < 1e-12);
+        assert!(v[55] > base[55] + 0.05, "{} vs {}", v[55], base[55]);
+        // backlash: the output stops half the play short after each reversal
+        let b = with(EffectSet {
+            backlash: Some(Backlash {
+                enabled: true,
+                width_rad: 0.02,
+            }),
+            ..Default::default()
+        });
+        assert!(
+            (b[49] - (base[49] - 0.01)).abs() < 1e-3,
+            "{} vs {}",
+            b[49],
+            base[49]
+        );
+        assert!(
+            (b[89] - (base[89] + 0.01)).abs() < 1e-3,
+            "{} vs {}",
+            b[89],
+            base[89]
+        );
+    }
+}
