@@ -96,7 +96,7 @@ impl JointModel {
         };
         let (mut y, mut x, mut out_q) = (q0, 0.0f64, q0);
         let inv_t = 1.0 / p.t_s;
-        let mut run = |u: f64, dt: f64, y: &mut f64, x: &mut f64, o: &mut f64| {
+        let run = |u: f64, dt: f64, y: &mut f64, x: &mut f64, o: &mut f64| {
             if dt <= 0.0 {
                 return;
             }
@@ -161,14 +161,20 @@ mod tests {
     }
 
     #[test]
-    fn without_effects_the_chain_is_the_plain_motor_model() {
+    fn without_effects_the_chain_settles_on_the_command_after_the_dead_time() {
+        // `model::simulate` is this chain without effects; check its basic behaviour here
         let disc = Discretisation::default();
         let a = JointModel::plain(motor()).predict(&disc, &steps(), 0.1);
         let b = simulate(&motor(), &disc, &steps(), 0.1);
-        assert_eq!(a.len(), b.len());
-        for (x, y) in a.iter().zip(&b) {
-            assert!((x - y).abs() < 1e-12, "{x} vs {y}");
-        }
+        assert_eq!(a, b);
+        // nothing moves before the dead time (30 ms = 3 ticks after the step at tick 10)
+        assert!(
+            a[..13].iter().all(|y| (*y - 0.1).abs() < 1e-12),
+            "{:?}",
+            &a[..14]
+        );
+        assert!(a[14] > 0.1);
+        assert!((a[49] - 0.4).abs() < 1e-3 && (a[89] + 0.2).abs() < 1e-3);
     }
 
     #[test]

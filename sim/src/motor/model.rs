@@ -118,37 +118,8 @@ pub fn advance(p: &MotorParams, s: &mut MotorState, u: f64, dt: f64, h: f64) {
 /// Predicted readings m(0..N) for commands u(0..N) sent at each tick, starting at rest at `y0`
 /// (commands before tick 0 are taken as holding still at `y0`).
 pub fn simulate(p: &MotorParams, disc: &Discretisation, commands: &[f64], y0: f64) -> Vec<f64> {
-    let mut out = Vec::with_capacity(commands.len());
-    let mut s = MotorState::at_rest(y0);
-    let hold = if p.k != 0.0 { y0 / p.k } else { 0.0 };
-    let transport = (p.delay_s - disc.control_dt).max(0.0);
-    let whole = (transport / disc.control_dt + 1e-9).floor() as isize;
-    let frac = (transport / disc.control_dt - whole as f64).max(0.0);
-    let input = |k: isize| -> f64 {
-        if k < 0 {
-            hold
-        } else {
-            commands[k as usize]
-        }
-    };
-    if commands.is_empty() {
-        return out;
-    }
-    out.push(y0);
-    for i in 1..commands.len() as isize {
-        // during (t_{i−1}, t_i] the input is the command of tick i−2−whole until the fractional
-        // part of the transport delay has passed, then that of tick i−1−whole
-        let a = input(i - 2 - whole);
-        let b = input(i - 1 - whole);
-        if frac > 1e-9 {
-            advance(p, &mut s, a, frac * disc.control_dt, disc.substep);
-            advance(p, &mut s, b, (1.0 - frac) * disc.control_dt, disc.substep);
-        } else {
-            advance(p, &mut s, b, disc.control_dt, disc.substep);
-        }
-        out.push(s.y);
-    }
-    out
+    // the effect chain without effects is exactly this model (tested in `chain`)
+    super::chain::JointModel::plain(*p).predict(disc, commands, y0)
 }
 
 /// Predicts the reading `ahead` ticks after tick i from the readings up to i and the commands up
