@@ -773,7 +773,7 @@ fn report_md(
     for (n, _, src) in prepared {
         let _ = writeln!(s, "- **{n}**: {src}");
     }
-    let _ = writeln!(s, "\nRun time: {total_s:.0} s in all ({job_s:.0} s of optimisation, {sim_s:.0} s of comparison kicks).\n");
+    let _ = writeln!(s, "\nThe resolved experiment (every setting, the seed) is in `experiment.toml` beside this report; every kick of it is in `trials.csv`.\n\nRun time: {total_s:.0} s in all ({job_s:.0} s of optimisation, {sim_s:.0} s of comparison kicks).\n");
     let _ = writeln!(
         s,
         "## Table 3: the kicks on both legs\n\n{}",

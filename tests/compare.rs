@@ -137,7 +137,12 @@ fn a_small_experiment_writes_both_tables_with_the_documented_columns_and_the_rep
         .unwrap();
     assert!(half < full, "{half} vs {full}");
     let report = std::fs::read_to_string(out_dir.join("report.md")).unwrap();
-    assert!(report.contains("Table 3") && report.contains("Table 4") && report.contains("0.81"));
+    assert!(
+        report.contains("Table 3")
+            && report.contains("Table 4")
+            && report.contains("0.81")
+            && report.contains("experiment.toml")
+    );
     for f in [
         "fig6_rest_positions.svg",
         "fig7_ball_placement.svg",
