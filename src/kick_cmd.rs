@@ -125,6 +125,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
         world.set_ball(p, nalgebra::Vector3::zeros(), false)?;
         let settings = KickSettings {
             balance: !a.no_balance,
+            compare_estimators: true,
             ..Default::default()
         };
         let mut trace = String::new();

@@ -185,6 +185,12 @@ impl ProgressObserver {
         );
         ProgressObserver { bar }
     }
+
+    /// Moves the bar to `evaluations` with `message` beside it.
+    pub fn show(&self, evaluations: u64, message: String) {
+        self.bar.set_position(evaluations);
+        self.bar.set_message(message);
+    }
 }
 
 impl nao_kick_optim::runner::Observer for ProgressObserver {

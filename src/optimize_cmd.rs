@@ -1,5 +1,6 @@
 //! `nao-kick optimize --config JOB.toml --out DIR [--resume DIR]`: search the kick's DMP weights.
 
+use crate::optim_cmd::ProgressObserver;
 use anyhow::{bail, Context, Result};
 use nao_kick_env::{KickContext, KickEnv, KickEnvConfig};
 use nao_kick_optim::cmaes::{CmaEs, CmaOptions};
@@ -137,7 +138,7 @@ impl EvalSettings {
 thread_local! {
     /// One env per evaluation thread (by settings), built once: `reset` restores the world's
     /// snapshot, which gives the same episode as a fresh env (tested).
-    static ENV: std::cell::RefCell<Option<(String, KickEnv)>> = const { std::cell::RefCell::new(None) };
+    static ENV: std::cell::RefCell<Option<([u64; 3], KickEnv)>> = const { std::cell::RefCell::new(None) };
 }
 
 /// Kicks run by `episode` and how many of them fell (for the progress bar's fall rate).
@@ -147,25 +148,20 @@ static FALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::n
 /// The job's progress bar: generation, evaluations, best distance, this generation's fall rate,
 /// ETA.
 struct KickProgress {
-    bar: indicatif::ProgressBar,
+    bar: ProgressObserver,
     seen: (usize, usize),
 }
 
 impl KickProgress {
     fn new(total: u64) -> Self {
-        let bar = indicatif::ProgressBar::new(total);
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:30}] {pos}/{len} evals  {msg}  ETA {eta}",
-            )
-            .expect("valid template")
-            .progress_chars("=> "),
-        );
         let seen = (
             EPISODES.load(std::sync::atomic::Ordering::Relaxed),
             FALLS.load(std::sync::atomic::Ordering::Relaxed),
         );
-        KickProgress { bar, seen }
+        KickProgress {
+            bar: ProgressObserver::new(total),
+            seen,
+        }
     }
 }
 
@@ -177,41 +173,36 @@ impl nao_kick_optim::runner::Observer for KickProgress {
         );
         let (de, df) = (e - self.seen.0, f - self.seen.1);
         self.seen = (e, f);
-        self.bar.set_position(r.evaluations as u64);
-        self.bar.set_message(format!(
-            "gen {}  best reward {:.3} (≈ distance, m)  falls {:.0} %",
-            r.generation,
-            -r.best_so_far,
-            if de > 0 {
-                100.0 * df as f64 / de as f64
-            } else {
-                0.0
-            }
-        ));
-    }
-}
-
-impl Drop for KickProgress {
-    fn drop(&mut self) {
-        self.bar.finish_and_clear();
+        self.bar.show(
+            r.evaluations as u64,
+            format!(
+                "gen {}  best reward {:.3} (≈ distance, m)  falls {:.0} %",
+                r.generation,
+                -r.best_so_far,
+                if de > 0 {
+                    100.0 * df as f64 / de as f64
+                } else {
+                    0.0
+                }
+            ),
+        );
     }
 }
 
 /// Mean reward of `x` over the settings' contexts in this thread's env, each reset with `seed`,
 /// and the step result of the last context.
 pub fn episode(x: &[f64], seed: u64, st: &EvalSettings) -> (f64, nao_kick_env::StepResult) {
-    let key = format!(
-        "{:?}/{:?}/{:?}",
+    let key = [
         st.ball_noise_m.to_bits(),
         st.motor_spread.to_bits(),
-        st.turf_spread.to_bits()
-    );
+        st.turf_spread.to_bits(),
+    ];
     ENV.with(|cell| {
         let mut slot = cell.borrow_mut();
         if slot.as_ref().is_none_or(|(k, _)| *k != key) {
             let env = KickEnv::new(st.env_config())
                 .expect("the env settings were checked before the run");
-            *slot = Some((key.clone(), env));
+            *slot = Some((key, env));
         }
         let env = &mut slot.as_mut().expect("set above").1;
         let contexts = if st.contexts.is_empty() {

@@ -253,6 +253,20 @@ fn info_dict<'py>(py: Python<'py>, r: &StepResult) -> PyResult<Bound<'py, PyDict
     Ok(d)
 }
 
+trait Override {
+    fn overridden(&self, ball_offset_m: Option<(f64, f64)>, speed: Option<f64>) -> KickContext;
+}
+
+impl Override for KickContext {
+    /// This context with the given parts replaced.
+    fn overridden(&self, ball_offset_m: Option<(f64, f64)>, speed: Option<f64>) -> KickContext {
+        KickContext {
+            ball_offset_m: ball_offset_m.map_or(self.ball_offset_m, |(x, y)| [x, y]),
+            speed: speed.unwrap_or(self.speed),
+        }
+    }
+}
+
 fn rows(actions: &PyReadonlyArray2<'_, f64>) -> Vec<Vec<f64>> {
     let a = actions.as_array();
     a.rows().into_iter().map(|r| r.to_vec()).collect()
@@ -263,6 +277,8 @@ fn rows(actions: &PyReadonlyArray2<'_, f64>) -> Vec<Vec<f64>> {
 pub struct RustKickEnv {
     env: Mutex<KickEnv>,
     options: Options,
+    /// The options' context (resolved once: `config()` reads the files the options name).
+    context: KickContext,
     last_wall: Mutex<f64>,
 }
 
@@ -273,10 +289,13 @@ impl RustKickEnv {
     #[pyo3(signature = (**options))]
     fn new(options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let options = Options::from_dict(options)?;
-        let env = KickEnv::new(options.config()?).map_err(to_py)?;
+        let cfg = options.config()?;
+        let context = cfg.context;
+        let env = KickEnv::new(cfg).map_err(to_py)?;
         Ok(RustKickEnv {
             env: Mutex::new(env),
             options,
+            context,
             last_wall: Mutex::new(f64::NAN),
         })
     }
@@ -307,12 +326,13 @@ impl RustKickEnv {
         ball_offset_m: Option<(f64, f64)>,
         speed: Option<f64>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let mut env = self.env.lock().expect("env lock");
-        let mut c: KickContext = env.context();
-        let base = self.options.config()?.context;
-        c.ball_offset_m = ball_offset_m.map_or(base.ball_offset_m, |(x, y)| [x, y]);
-        c.speed = speed.unwrap_or(base.speed);
-        let obs = env.reset_with(seed, c).map_err(to_py)?;
+        let c = self.context.overridden(ball_offset_m, speed);
+        let obs = self
+            .env
+            .lock()
+            .expect("env lock")
+            .reset_with(seed, c)
+            .map_err(to_py)?;
         Ok(obs.into_pyarray(py))
     }
 
@@ -400,6 +420,7 @@ impl RustKickEnv {
 pub struct RustBatchEvaluator {
     batch: BatchEvaluator,
     options: Options,
+    context: KickContext,
 }
 
 #[pymethods]
@@ -408,8 +429,14 @@ impl RustBatchEvaluator {
     #[pyo3(signature = (threads=2, **options))]
     fn new(threads: usize, options: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
         let options = Options::from_dict(options)?;
-        let batch = BatchEvaluator::new(options.config()?, threads).map_err(to_py)?;
-        Ok(RustBatchEvaluator { batch, options })
+        let cfg = options.config()?;
+        let context = cfg.context;
+        let batch = BatchEvaluator::new(cfg, threads).map_err(to_py)?;
+        Ok(RustBatchEvaluator {
+            batch,
+            options,
+            context,
+        })
     }
 
     /// Action length.
@@ -444,15 +471,8 @@ impl RustBatchEvaluator {
             return Err(PyValueError::new_err("actions must be a 2-D array [N, D]"));
         }
         let xs = rows(&actions);
-        let base = self.options.config()?.context;
-        let ctx = if ball_offset_m.is_some() || speed.is_some() {
-            Some(KickContext {
-                ball_offset_m: ball_offset_m.map_or(base.ball_offset_m, |(x, y)| [x, y]),
-                speed: speed.unwrap_or(base.speed),
-            })
-        } else {
-            None
-        };
+        let ctx = (ball_offset_m.is_some() || speed.is_some())
+            .then(|| self.context.overridden(ball_offset_m, speed));
         let batch = &self.batch;
         let results = py
             .detach(move || batch.evaluate_in(&xs, seed, ctx))

@@ -77,6 +77,10 @@ pub struct KickSettings {
     pub motors: BTreeMap<Joint, MotorParams>,
     /// Estimator settings.
     pub estimator: ZmpEstimatorConfig,
+    /// Also run two shadow ZMP estimators (motor-model and measured angles) and measure both
+    /// against the contact ZMP and the simulated COM (`nao-kick kick` does; optimisation
+    /// episodes leave it off: two extra forward-kinematics passes per cycle).
+    pub compare_estimators: bool,
 }
 
 impl Default for KickSettings {
@@ -93,6 +97,7 @@ impl Default for KickSettings {
             feedback_filter: 0.1,
             motors: BTreeMap::new(),
             estimator: ZmpEstimatorConfig::default(),
+            compare_estimators: false,
         }
     }
 }

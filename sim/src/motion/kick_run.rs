@@ -58,7 +58,8 @@ pub struct KickOutcome {
     /// estimate the engine balances with (motor-model angles when the settings have motor
     /// parameters, as in the paper).
     pub zmp_estimate_rms_m: f64,
-    /// The same for a shadow estimator fed with the motor model's angles, m.
+    /// The same for a shadow estimator fed with the motor model's angles, m (NaN unless the
+    /// settings ask to compare estimators; so are the next two).
     pub zmp_estimate_rms_model_m: f64,
     /// The same for a shadow estimator fed with the measured (delayed) angles, m.
     pub zmp_estimate_rms_measured_m: f64,
@@ -102,37 +103,31 @@ pub fn run_kick(
 ) -> Result<KickOutcome> {
     let stand = *world.stand_pose();
     let ball0 = world.ball_position();
-    // shadow estimators for the motor-model vs measured-angles comparison (they do not steer)
-    let motors = if settings.motors.is_empty() {
-        crate::motor::model::default_motor_params()
-    } else {
-        settings.motors.clone()
-    };
     let q0 = world.sensors().joint_angles;
-    let mut shadows = [
-        ZmpEstimator::new(
-            ZmpEstimatorConfig {
-                use_motor_model: true,
-                ..settings.estimator.clone()
-            },
-            motors,
-            &q0,
-        ),
-        ZmpEstimator::new(
-            ZmpEstimatorConfig {
-                use_motor_model: false,
-                ..settings.estimator.clone()
-            },
-            BTreeMap::new(),
-            &q0,
-        ),
-    ];
+    // shadow estimators for the motor-model vs measured-angles comparison (they do not steer)
+    let mut shadows = settings.compare_estimators.then(|| {
+        let motors = if settings.motors.is_empty() {
+            crate::motor::model::default_motor_params()
+        } else {
+            settings.motors.clone()
+        };
+        let with = |model: bool| ZmpEstimatorConfig {
+            use_motor_model: model,
+            ..settings.estimator.clone()
+        };
+        [
+            ZmpEstimator::new(with(true), motors, &q0),
+            ZmpEstimator::new(with(false), BTreeMap::new(), &q0),
+        ]
+    });
     let (mut sq_shadow, mut sq_com) = ([0.0f64; 2], [0.0f64; 2]);
     let mut engine = KickEngine::new(kin, traj, kick, &stand, &q0, settings)?;
     let mut cycles: Vec<CycleCost> = Vec::new();
     let mut min_margin = f64::INFINITY;
     let t_start = world.time();
     let support = engine.support();
+    // the kick sole's index in the world's (left, right) arrays
+    let ki = if kick == Side::Left { 0 } else { 1 };
     let mut cmd = stand;
     let (mut max_out, mut max_tilt, mut ball_speed) = (0.0f64, 0.0f64, 0.0f64);
     let mut fell = None;
@@ -154,7 +149,7 @@ pub fn run_kick(
                 (s.torso_rpy.x, s.torso_rpy.y),
                 &s.torso_accel_world,
             )?;
-            for e in shadows.iter_mut() {
+            for e in shadows.iter_mut().flatten() {
                 e.update(
                     kin,
                     support,
@@ -169,14 +164,13 @@ pub fn run_kick(
             cmd = stand;
         }
         let b_before = world.ball_position();
-        let ki_sole = if kick == Side::Left { 0 } else { 1 };
-        let foot_before = world.sole_poses()[ki_sole].translation.vector;
+        let foot_before = world.sole_poses()[ki].translation.vector;
         world.control_step(&cmd)?;
         let bv = world.ball_velocity().norm();
         if (world.ball_position() - b_before).norm() > 1e-4 && !hit {
             hit = true;
             // the kick sole's speed over the cycle in which the ball started to move
-            let foot_after = world.sole_poses()[ki_sole].translation.vector;
+            let foot_after = world.sole_poses()[ki].translation.vector;
             foot_speed = (foot_after - foot_before).norm() / world.config().physics.control_dt_s;
         }
         if kicking && hit {
@@ -186,10 +180,16 @@ pub fn run_kick(
         if fell.is_none() {
             fell = world.fallen().map(|f| f.to_string());
         }
+        if !kicking && trace.is_none() {
+            // the ball rolls out: nothing below is recorded once the motion is over
+            if world.ball_rest().is_some() || fell.is_some() {
+                break;
+            }
+            continue;
+        }
         // true ZMP: centre of pressure of the sole contacts, in the support sole's frame; the
         // support polygon is the hull of the soles that carry load
         let forces = world.sole_contact_forces();
-        let ki = if kick == Side::Left { 0 } else { 1 };
         let kick_load: f64 = forces[ki].iter().map(|f| f.1).sum();
         let single = kick_load <= LOAD_THRESHOLD_N;
         // every contact point in the support sole's frame
@@ -224,9 +224,6 @@ pub fn run_kick(
             true_zmp = p;
             let mut corners: Vec<Vector2<f64>> = sole_corners().to_vec();
             if !single {
-                let kick_sole = world.sole_poses()[ki];
-                let support_sole = world.sole_poses()[1 - ki];
-                let rel = support_sole.inverse() * kick_sole;
                 corners.extend(sole_corners().iter().map(|q| {
                     (rel * nalgebra::Point3::new(q.x, q.y, -SOLE_HALF_Z))
                         .xy()
@@ -255,10 +252,12 @@ pub fn run_kick(
                     )
                 };
                 sq += (to_sole(est) - p).norm_squared();
-                let com_true = in_sole_frame(world, support, &world.com());
-                for (i, e) in shadows.iter().enumerate() {
-                    sq_shadow[i] += (to_sole(e.zmp) - p).norm_squared();
-                    sq_com[i] += (to_sole(e.com.xy()) - com_true).norm_squared();
+                if let Some(sh) = &shadows {
+                    let com_true = in_sole_frame(world, support, &world.com());
+                    for (i, e) in sh.iter().enumerate() {
+                        sq_shadow[i] += (to_sole(e.zmp) - p).norm_squared();
+                        sq_com[i] += (to_sole(e.com.xy()) - com_true).norm_squared();
+                    }
                 }
                 nsq += 1;
             }
@@ -277,9 +276,7 @@ pub fn run_kick(
             let r = engine.last_reference;
             let ct = engine.last_com_target;
             let kf = engine.last_kick_foot;
-            let ks = world.sole_poses()[if kick == Side::Left { 0 } else { 1 }]
-                .translation
-                .vector;
+            let ks = world.sole_poses()[ki].translation.vector;
             let _ = writeln!(
                 t,
                 "{:.2},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.3},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.5}",
@@ -302,6 +299,7 @@ pub fn run_kick(
             f64::NAN
         }
     };
+    let shadow_rms = |s: f64| if shadows.is_some() { rms(s) } else { f64::NAN };
     let rest = world.ball_rest().map_or(world.ball_position(), |r| r.0);
     let d = rest - ball0;
     Ok(KickOutcome {
@@ -321,9 +319,9 @@ pub fn run_kick(
         foot_contact_speed_m_s: foot_speed,
         hit,
         zmp_estimate_rms_m: rms(sq),
-        zmp_estimate_rms_model_m: rms(sq_shadow[0]),
-        zmp_estimate_rms_measured_m: rms(sq_shadow[1]),
-        com_estimate_rms_m: [rms(sq_com[0]), rms(sq_com[1])],
+        zmp_estimate_rms_model_m: shadow_rms(sq_shadow[0]),
+        zmp_estimate_rms_measured_m: shadow_rms(sq_shadow[1]),
+        com_estimate_rms_m: [shadow_rms(sq_com[0]), shadow_rms(sq_com[1])],
         sim_seconds: world.time(),
         cycles,
     })
