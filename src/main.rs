@@ -12,6 +12,7 @@ use std::time::Instant;
 
 mod compare_cmd;
 mod dmp_cmd;
+mod gap_cmd;
 mod kick_cmd;
 mod motor_cmd;
 mod optim_cmd;
@@ -30,7 +31,11 @@ struct Cli {
     world: Option<PathBuf>,
     /// Override the robot model of the world config: `legs` (arms and head merged) or `full`.
     #[arg(long, global = true)]
-    model: Option<String>,
+    robot: Option<String>,
+    /// Model file (motor model + actuator effects + turf, as `nao-kick gap` writes it): its
+    /// actuator effects and turf replace the world config's; `gap` tests it against data.
+    #[arg(long, global = true)]
+    model: Option<PathBuf>,
     #[command(subcommand)]
     command: Command,
 }
@@ -117,6 +122,9 @@ enum Command {
     /// Motor model identification: delay experiment, PT2 fit, prediction errors.
     #[command(subcommand)]
     Motor(motor_cmd::MotorCommand),
+    /// The gap workflow: where simulation and measured data disagree, the missing effect, the
+    /// model with it (report.json, model.toml, report.md, SVGs).
+    Gap(gap_cmd::GapArgs),
     /// The paper's evaluation: hand-crafted, imitated and learned kicks (Tables 3–4, Figs. 6–7).
     Compare {
         /// Experiment file (configs/experiments/*.toml); the shipped paper.toml when absent.
@@ -338,11 +346,15 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     let mut cfg = load_world_config(&cli.world)?;
-    match cli.model.as_deref() {
+    if let Some(p) = &cli.model {
+        let m = nao_kick_sim::gap::model::ModelFile::load(p)?;
+        cfg = m.apply_to_world(&cfg);
+    }
+    match cli.robot.as_deref() {
         None => {}
         Some("legs") => cfg.robot.model = nao_kick_sim::config::ModelKind::Legs,
         Some("full") => cfg.robot.model = nao_kick_sim::config::ModelKind::Full,
-        Some(other) => bail!("--model must be `legs` or `full`, got `{other}`"),
+        Some(other) => bail!("--robot must be `legs` or `full`, got `{other}`"),
     }
     match cli.command {
         Command::Stand {
@@ -451,6 +463,7 @@ fn main() -> Result<()> {
             );
         }
         Command::Motor(cmd) => motor_cmd::run(cmd, &cfg)?,
+        Command::Gap(a) => gap_cmd::run(a, &cfg, cli.model.as_deref())?,
         Command::Stats(cmd) => run_stats(cmd)?,
         Command::Compare { config, out } => compare_cmd::run(config.as_deref(), &out)?,
         Command::Bbob {

@@ -284,3 +284,133 @@ fn stats_royston_prints_h_e_p_and_normal_for_a_csv_and_names_a_bad_cell() {
         "{err}"
     );
 }
+
+#[test]
+fn gap_demo_writes_report_json_in_the_documented_shape_and_a_loadable_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("gap");
+    let o = nao_kick()
+        .args(["gap", "--demo", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = read_json(&out.join("report.json"));
+    let keys: Vec<&str> = r.as_object().unwrap().keys().map(String::as_str).collect();
+    let mut want = vec![
+        "baseline",
+        "calibration",
+        "channel",
+        "final",
+        "findings",
+        "model_out",
+        "unexplained",
+    ];
+    want.sort();
+    let mut got = keys.clone();
+    got.sort();
+    assert_eq!(got, want);
+    assert_eq!(r["channel"], "joints");
+    assert!(r["baseline"]["rmse"].is_number() && r["baseline"]["heldout_rmse"].is_number());
+    assert!(
+        r["calibration"]["delay_s"].is_null(),
+        "the demo model has no dead time to calibrate"
+    );
+    let cal = &r["calibration"]["joints"]["LKneePitch"];
+    for k in ["T_s", "D", "v_max_rad_s"] {
+        assert!(cal[k].is_number(), "{k}: {cal}");
+    }
+    let f = &r["findings"][0];
+    let fk: Vec<&str> = f.as_object().unwrap().keys().map(String::as_str).collect();
+    for k in [
+        "effect",
+        "joints",
+        "params",
+        "heldout_rmse_before",
+        "heldout_rmse_after",
+        "evidence",
+    ] {
+        assert!(fk.contains(&k), "{k} missing in {f}");
+    }
+    assert_eq!(f["effect"], "delay");
+    assert_eq!(r["model_out"], "model.toml");
+    for file in [
+        "model.toml",
+        "report.md",
+        "measured.csv",
+        "joint_LKneePitch.svg",
+    ] {
+        assert!(out.join(file).exists(), "{file}");
+    }
+    // the written model runs in the simulator unchanged, and the gap workflow reads its own data
+    let st = nao_kick()
+        .arg("--model")
+        .arg(out.join("model.toml"))
+        .args(["stand", "--seconds", "0.5", "--out"])
+        .arg(dir.path().join("stand"))
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let again = dir.path().join("again");
+    let o = nao_kick()
+        .arg("--model")
+        .arg(out.join("model.toml"))
+        .args(["gap", "--measured"])
+        .arg(out.join("measured.csv"))
+        .arg("--out")
+        .arg(&again)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r2 = read_json(&again.join("report.json"));
+    assert!(
+        r2["calibration"]["delay_s"].as_f64().unwrap() > 0.02,
+        "the extended model has a dead time now: {}",
+        r2["calibration"]
+    );
+}
+
+#[test]
+fn gap_bad_measured_files_get_errors_that_name_the_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        ("trial,time_s,joint,command_rad\n0,0,LKneePitch,0.1\n", "command_rad".to_string(), "line 1"),
+        (
+            "trial,time_s,joint,command_rad,measured_rad\n0,0,LKnee,0.1,0.1\n",
+            "LKnee".to_string(),
+            "line 2",
+        ),
+        (
+            "trial,time_s,joint,command_rad,measured_rad\n0,0,LKneePitch,0.1,0.1\n0,0.01,LKneePitch,0.1,0.1\n0,0.005,LKneePitch,0.1,0.1\n",
+            "time_s".to_string(),
+            "line 4",
+        ),
+        (
+            "trial,time_s,joint,command_rad,measured_rad\n0,0,LKneePitch,0.1,NaN\n",
+            "measured_rad".to_string(),
+            "line 2",
+        ),
+    ];
+    for (i, (text, what, line)) in cases.iter().enumerate() {
+        let p = dir.path().join(format!("bad{i}.csv"));
+        std::fs::write(&p, text).unwrap();
+        let out = dir.path().join(format!("out{i}"));
+        let o = nao_kick()
+            .env("RUST_BACKTRACE", "0")
+            .args(["gap", "--measured"])
+            .arg(&p)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains(&format!("bad{i}.csv"))
+                && err.contains(line)
+                && err.contains(what.as_str()),
+            "case {i}: {err}"
+        );
+        assert!(!out.join("report.json").exists());
+    }
+}

@@ -92,7 +92,7 @@ pub struct ServoConfig {
 }
 
 /// Actuator and sensor effects.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ActuatorConfig {
     /// A joint without its own velocity limit uses the URDF's (symmetric).

@@ -73,15 +73,29 @@ pub struct Backlash {
     pub width_rad: f64,
 }
 
-/// Dry (Coulomb) friction in the joint, applied by the physics engine.
+/// Dry (Coulomb) friction in the joint, in one of two forms (they add when both are given).
+///
+/// - `threshold_rad`: friction acting through the servo, as the angle it costs a position servo:
+///   while the joint moves, the servo's target is shifted by the threshold against the motion
+///   (a friction torque of kp·threshold); while it rests, it stays put as long as the servo error
+///   is within the threshold (Karnopp's stick–slip model). This is what a log of commands and
+///   readings shows — the joint stops that far short of its target and sticks until the error
+///   exceeds it — and what the gap workflow fits.
+/// - `torque_nm`: Rapier's per-DoF dry friction (MuJoCo's `frictionloss`). Solved together with
+///   Rapier's implicit servo motor, it holds a joint against more than torque/kp: on the hung-up
+///   NAO's leg joints the band measured 1.3–4× torque/kp, depending on the link's inertia.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CoulombFriction {
     /// Whether the effect is active.
     #[serde(default = "yes")]
     pub enabled: bool,
-    /// Largest friction torque, N·m.
+    /// Largest friction torque of the physics engine's joint friction, N·m.
+    #[serde(default, skip_serializing_if = "is_zero")]
     pub torque_nm: f64,
+    /// Friction through the servo, as the servo error it takes to overcome it, rad.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub threshold_rad: Option<f64>,
 }
 
 /// Constant offset of the angle sensor.
@@ -229,6 +243,9 @@ impl EffectSet {
         }
         if let Some(c) = &self.coulomb_friction {
             finite_nonneg("coulomb_friction.torque_nm", c.torque_nm)?;
+            if let Some(t) = c.threshold_rad {
+                finite_nonneg("coulomb_friction.threshold_rad", t)?;
+            }
         }
         if let Some(o) = &self.sensor_offset {
             if !o.offset_rad.is_finite() {
@@ -267,6 +284,8 @@ pub struct JointActuator {
     quantum: f64,
     /// Dry friction torque, N·m (applied by the world).
     pub friction_torque: f64,
+    /// Friction through the servo, rad (see [`CoulombFriction`]; applied by the world).
+    pub stiction_rad: f64,
     // state
     pending: VecDeque<(u64, f64)>,
     history: VecDeque<f64>,
@@ -328,6 +347,12 @@ impl JointActuator {
                 .as_ref()
                 .filter(|c| c.enabled)
                 .map_or(0.0, |c| c.torque_nm),
+            stiction_rad: effects
+                .coulomb_friction
+                .as_ref()
+                .filter(|c| c.enabled)
+                .and_then(|c| c.threshold_rad)
+                .unwrap_or(0.0),
             pending: VecDeque::with_capacity(16),
             history: VecDeque::with_capacity(sensor_cycles + 1),
             delayed: 0.0,

@@ -6,6 +6,7 @@ pub mod balance;
 pub mod config;
 pub mod effects;
 pub mod error;
+pub mod gap;
 pub mod io;
 pub mod joints;
 pub mod kinematics;

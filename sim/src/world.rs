@@ -91,6 +91,10 @@ pub struct World {
     ball: RigidBodyHandle,
     ball_start: Vector3<f64>,
     actuators: Vec<JointActuator>,
+    /// Friction through the servo: the direction a joint slips in (0 = sticking) …
+    slip: JointArray,
+    /// … and where a sticking joint is held.
+    stick_at: JointArray,
     stand: JointArray,
     targets: JointArray,
     commands: JointArray,
@@ -242,6 +246,8 @@ impl World {
             ball,
             ball_start,
             actuators,
+            slip: [0.0; NUM_JOINTS],
+            stick_at: stand,
             stand,
             targets: stand,
             commands: stand,
@@ -285,6 +291,8 @@ impl World {
         }
         self.targets = self.stand;
         self.commands = self.stand;
+        self.slip = [0.0; NUM_JOINTS];
+        self.stick_at = self.stand;
         self.servos_on = true;
         self.suspended = false;
         self.step_index = 0;
@@ -490,14 +498,44 @@ impl World {
 
     fn physics_step(&mut self) -> Result<()> {
         let dt = self.cfg.physics.dt_s;
+        let stiction = self.actuators.iter().any(|a| a.stiction_rad > 0.0);
+        let (q_now, v_now) = if stiction {
+            (self.true_joint_angles(), self.joint_velocities())
+        } else {
+            ([0.0; NUM_JOINTS], [0.0; NUM_JOINTS])
+        };
         let mb = self
             .sets
             .multibodies
             .get_multibody_mut(self.robot.multibody)
             .expect("robot");
         for j in Joint::ALL {
-            let target = self.actuators[j.index()].servo_target(self.step_index, dt);
+            let mut target = self.actuators[j.index()].servo_target(self.step_index, dt);
             self.targets[j.index()] = target;
+            let th = self.actuators[j.index()].stiction_rad;
+            if th > 0.0 {
+                // Karnopp stick–slip through the servo: a slipping joint's target lags the
+                // threshold behind its motion (friction torque kp·th); once its velocity stops
+                // or reverses it sticks where it is, held there, until the servo error exceeds
+                // the threshold
+                let i = j.index();
+                let (q, v) = (q_now[i], v_now[i]);
+                if self.slip[i] != 0.0 && v * self.slip[i] <= 0.0 {
+                    self.slip[i] = 0.0;
+                    self.stick_at[i] = q;
+                }
+                if self.slip[i] == 0.0 {
+                    let e = target - self.stick_at[i];
+                    if e.abs() <= th {
+                        target = self.stick_at[i];
+                    } else {
+                        self.slip[i] = e.signum();
+                        target -= th * self.slip[i];
+                    }
+                } else {
+                    target -= th * self.slip[i];
+                }
+            }
             let Some(id) = self.robot.joint_link[j.index()] else {
                 continue;
             };

@@ -3,10 +3,14 @@
 //! configs the simulator runs). This is the prediction that the gap workflow compares with
 //! measured data, so that every effect it adds to a model is one the simulator can run.
 //!
-//! Stages, in the simulator's order: gain on the command → dead time → rate limit (the effect's
-//! v_pos / v_neg replace the motor's symmetric V_max) → second-order lag → gear play (backlash)
-//! → sensor offset → quantisation. Coulomb friction and noise have no deterministic counterpart
-//! here and are ignored (documented; the workflow does not offer them as predictions).
+//! Stages, in the simulator's order: gain on the command → dead time → gear play (backlash: the
+//! lag's target follows the command only once the play is taken up, as the simulator's servo
+//! target does) → second-order lag with its rate limit (the effect's v_pos / v_neg replace the
+//! motor's symmetric V_max) → sensor offset → quantisation. Coulomb friction given as `threshold_rad` acts inside the
+//! lag, the way dry friction acts on a position servo (J q̈ = kp(u − q) − kd q̇ − τ_f sign q̇,
+//! divided by kp): while the joint moves, its target is shifted by the threshold against the
+//! motion; once it stops, it sticks until |K u − y| exceeds the threshold. Friction given only as
+//! a torque (no kp here) and noise have no deterministic counterpart and are ignored.
 
 use super::model::{Discretisation, MotorParams};
 use crate::effects::EffectSet;
@@ -65,6 +69,12 @@ impl JointModel {
             .as_ref()
             .filter(|q| q.enabled)
             .map_or(0.0, |q| q.step_rad);
+        let friction = e
+            .coulomb_friction
+            .as_ref()
+            .filter(|c| c.enabled)
+            .and_then(|c| c.threshold_rad)
+            .unwrap_or(0.0);
         let p = &self.motor;
         let read = |y: f64| {
             let r = y + offset;
@@ -94,44 +104,66 @@ impl JointModel {
                 commands[k as usize]
             }
         };
-        let (mut y, mut x, mut out_q) = (q0, 0.0f64, q0);
+        // state: angle y, x = T·ẏ, and the play's output (the target the lag sees)
+        let (mut y, mut x, mut target) = (q0, 0.0f64, q0);
         let inv_t = 1.0 / p.t_s;
-        let run = |u: f64, dt: f64, y: &mut f64, x: &mut f64, o: &mut f64| {
+        let run = |u: f64, dt: f64, y: &mut f64, x: &mut f64, tgt: &mut f64| {
             if dt <= 0.0 {
                 return;
+            }
+            // gear play between motor and joint, as in the simulator: the target follows the
+            // (gained) command only once the play is taken up
+            let ku = p.k * gain * u;
+            if ku - *tgt > half_play {
+                *tgt = ku - half_play;
+            } else if *tgt - ku > half_play {
+                *tgt = ku + half_play;
             }
             let n = ((dt / disc.substep).round() as usize).max(1);
             let h = dt / n as f64;
             for _ in 0..n {
-                *x += h * inv_t * (p.k * gain * u - *y - 2.0 * p.d * *x);
+                let drive = *tgt - *y;
+                if friction > 0.0 {
+                    if *x == 0.0 && drive.abs() <= friction {
+                        continue; // stuck
+                    }
+                    let dir = if *x != 0.0 {
+                        x.signum()
+                    } else {
+                        drive.signum()
+                    };
+                    let before = *x;
+                    *x += h * inv_t * (drive - friction * dir - 2.0 * p.d * *x);
+                    if before != 0.0 && x.signum() != before.signum() {
+                        *x = 0.0; // the motion stops; it restarts only past the threshold
+                        continue;
+                    }
+                } else {
+                    *x += h * inv_t * (drive - 2.0 * p.d * *x);
+                }
                 let v = (*x * inv_t).clamp(-v_neg, v_pos);
                 *x = v * p.t_s;
                 *y += h * v;
-                if *y - *o > half_play {
-                    *o = *y - half_play;
-                } else if *o - *y > half_play {
-                    *o = *y + half_play;
-                }
             }
         };
         let mut out = Vec::with_capacity(commands.len());
-        out.push(read(out_q));
+        out.push(read(y));
         for i in 1..commands.len() as isize {
             let a = input(i - 2 - whole);
             let b = input(i - 1 - whole);
             if frac > 1e-9 {
-                run(a, frac * disc.control_dt, &mut y, &mut x, &mut out_q);
+                run(a, frac * disc.control_dt, &mut y, &mut x, &mut target);
                 run(
                     b,
                     (1.0 - frac) * disc.control_dt,
                     &mut y,
                     &mut x,
-                    &mut out_q,
+                    &mut target,
                 );
             } else {
-                run(b, disc.control_dt, &mut y, &mut x, &mut out_q);
+                run(b, disc.control_dt, &mut y, &mut x, &mut target);
             }
-            out.push(read(out_q));
+            out.push(read(y));
         }
         out
     }
@@ -245,6 +277,36 @@ mod tests {
         });
         assert!((v[20] - base[20]).abs() < 1e-12);
         assert!(v[55] > base[55] + 0.05, "{} vs {}", v[55], base[55]);
+        // dry friction: the joint stops the threshold short of the target and sticks there
+        let f = with(EffectSet {
+            coulomb_friction: Some(crate::effects::CoulombFriction {
+                enabled: true,
+                torque_nm: 0.0,
+                threshold_rad: Some(0.01),
+            }),
+            ..Default::default()
+        });
+        // (tolerance 2e-3 rad: the lag stops wherever its velocity first reverses inside the band)
+        assert!(f[49] < 0.4 - 0.005 && f[49] > 0.4 - 0.012, "{}", f[49]);
+        assert!(f[89] > -0.2 + 0.005 && f[89] < -0.2 + 0.012, "{}", f[89]);
+        assert!((f[48] - f[49]).abs() < 1e-4, "at rest");
+        // a reversal smaller than twice the threshold does not move it at all
+        let mut u2 = vec![0.1; 10];
+        u2.extend(vec![0.3; 40]);
+        u2.extend(vec![0.285; 30]);
+        let m = JointModel {
+            motor: motor(),
+            effects: EffectSet {
+                coulomb_friction: Some(crate::effects::CoulombFriction {
+                    enabled: true,
+                    torque_nm: 0.0,
+                    threshold_rad: Some(0.01),
+                }),
+                ..Default::default()
+            },
+        }
+        .predict(&disc, &u2, 0.1);
+        assert!((m[79] - m[49]).abs() < 2e-4, "{} vs {}", m[79], m[49]);
         // backlash: the output stops half the play short after each reversal
         let b = with(EffectSet {
             backlash: Some(Backlash {

@@ -1,0 +1,443 @@
+//! Fitting a joint's model to recorded segments: the motor's T, D, V_max (the calibration) and
+//! each catalogue effect's parameters on top, by CMA-ES on the squared reading error.
+
+use crate::effects::{Backlash, CoulombFriction, Delay, Gain, SensorOffset, VelocityLimit};
+use crate::motor::chain::JointModel;
+use crate::motor::model::Discretisation;
+use nao_kick_optim::cmaes::{minimize, CmaOptions, Restarts};
+use serde::Serialize;
+
+/// One trial's series of one joint: commands and readings per tick.
+#[derive(Clone, Debug)]
+pub struct Segment {
+    /// Trial id.
+    pub trial: u64,
+    /// Commands, rad.
+    pub command: Vec<f64>,
+    /// Readings, rad.
+    pub measured: Vec<f64>,
+}
+
+/// The catalogue of joint effects the workflow can add.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+pub enum Effect {
+    /// `delay`: the joint's own dead time (`delay_s`).
+    Delay,
+    /// `velocity_limit`: per-direction rate limits (`v_pos_rad_s`, `v_neg_rad_s`).
+    VelocityLimit,
+    /// `backlash`: gear play (`width_rad`).
+    Backlash,
+    /// `coulomb_friction`: dry friction as a servo error (`threshold_rad`).
+    CoulombFriction,
+    /// `sensor_offset`: constant reading offset (`offset_rad`).
+    SensorOffset,
+    /// `gain`: steady-state ratio (`k`).
+    Gain,
+}
+
+impl Effect {
+    /// Every effect, in catalogue order.
+    pub const ALL: [Effect; 6] = [
+        Effect::Delay,
+        Effect::VelocityLimit,
+        Effect::Backlash,
+        Effect::CoulombFriction,
+        Effect::SensorOffset,
+        Effect::Gain,
+    ];
+
+    /// The catalogue name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Effect::Delay => "delay",
+            Effect::VelocityLimit => "velocity_limit",
+            Effect::Backlash => "backlash",
+            Effect::CoulombFriction => "coulomb_friction",
+            Effect::SensorOffset => "sensor_offset",
+            Effect::Gain => "gain",
+        }
+    }
+
+    /// By catalogue name.
+    pub fn from_name(s: &str) -> Option<Effect> {
+        Effect::ALL.into_iter().find(|e| e.name() == s)
+    }
+
+    /// Extra parameters the effect adds to the motor's T, D (and V_max, which the velocity
+    /// limit replaces by two).
+    pub fn extra_params(self) -> usize {
+        1
+    }
+
+    /// The effect's parameters in `m`, by catalogue name (SI units).
+    pub fn params_of(self, m: &JointModel) -> Vec<(&'static str, f64)> {
+        let e = &m.effects;
+        match self {
+            Effect::Delay => vec![("delay_s", m.delay_s())],
+            Effect::VelocityLimit => {
+                let v = e.velocity_limit.as_ref();
+                vec![
+                    (
+                        "v_pos_rad_s",
+                        v.map_or(m.motor.v_max_rad_s, |v| v.v_pos_rad_s),
+                    ),
+                    (
+                        "v_neg_rad_s",
+                        v.map_or(m.motor.v_max_rad_s, |v| v.v_neg_rad_s),
+                    ),
+                ]
+            }
+            Effect::Backlash => vec![(
+                "width_rad",
+                e.backlash.as_ref().map_or(0.0, |b| b.width_rad),
+            )],
+            Effect::CoulombFriction => vec![(
+                "threshold_rad",
+                e.coulomb_friction
+                    .as_ref()
+                    .and_then(|c| c.threshold_rad)
+                    .unwrap_or(0.0),
+            )],
+            Effect::SensorOffset => vec![(
+                "offset_rad",
+                e.sensor_offset.as_ref().map_or(0.0, |o| o.offset_rad),
+            )],
+            Effect::Gain => vec![("k", e.gain.as_ref().map_or(1.0, |g| g.k))],
+        }
+    }
+}
+
+/// Sum of squared reading errors of `m` over `segs`, and the sample count (the first sample of
+/// each segment is the start state and not counted).
+pub fn sse(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, usize) {
+    let mut s = 0.0;
+    let mut n = 0;
+    for seg in segs {
+        let p = m.predict(disc, &seg.command, seg.measured[0]);
+        for i in 1..p.len() {
+            s += (p[i] - seg.measured[i]).powi(2);
+        }
+        n += p.len().saturating_sub(1);
+    }
+    (s, n)
+}
+
+/// Residuals (measured − predicted) per segment.
+pub fn residuals(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> Vec<Vec<f64>> {
+    segs.iter()
+        .map(|seg| {
+            let p = m.predict(disc, &seg.command, seg.measured[0]);
+            seg.measured.iter().zip(&p).map(|(a, b)| a - b).collect()
+        })
+        .collect()
+}
+
+/// What a fit leaves free.
+#[derive(Clone, Copy, Debug)]
+pub struct FitSpec {
+    /// Fit the dead time too (robot-wide calibration's first pass, or the `delay` effect).
+    pub delay: bool,
+    /// The effect whose parameters are fitted on top of the motor's.
+    pub effect: Option<Effect>,
+}
+
+/// Fits `spec`'s free parameters of `base` to `segs`; returns the fitted model and its SSE.
+pub fn fit(
+    base: &JointModel,
+    disc: &Discretisation,
+    segs: &[Segment],
+    spec: FitSpec,
+    seed: u64,
+) -> (JointModel, f64) {
+    let fit_delay = spec.delay || spec.effect == Some(Effect::Delay);
+    // a free dead time starts from a scan over whole ticks with the motor refitted at each (a
+    // lag can mimic part of a dead time, so the cost has one valley per tick)
+    let mut start = base.clone();
+    if fit_delay {
+        let mut best = (f64::INFINITY, start.clone());
+        for k in 0..=8 {
+            // the lag fitted without the dead time has absorbed it: restart it from three
+            // time constants at every dead time
+            for (i, f) in [1.0, 0.4, 0.15].into_iter().enumerate() {
+                let mut m = start.clone();
+                set_delay(&mut m, k as f64 * 0.01);
+                m.motor.t_s = (m.motor.t_s * f).clamp(1e-3, 1.0);
+                let (m, s) = fit_with(
+                    &m,
+                    disc,
+                    segs,
+                    FitSpec {
+                        delay: false,
+                        effect: None,
+                    },
+                    seed ^ k ^ ((i as u64) << 20),
+                    60,
+                );
+                if s < best.0 {
+                    best = (s, m);
+                }
+            }
+        }
+        start = best.1;
+    }
+    // play and friction have a valley per size of the stick band: start from three sizes
+    let sizes: &[f64] = match spec.effect {
+        Some(Effect::Backlash) => &[0.005, 0.02, 0.06],
+        Some(Effect::CoulombFriction) => &[0.0025, 0.01, 0.03],
+        _ => &[],
+    };
+    if spec.effect.is_none() {
+        // the motor alone: three starting time constants, as the lag's cost has a slow, lightly
+        // damped valley beside the right one
+        let mut best: Option<(JointModel, f64)> = None;
+        for (i, f) in [1.0, 2.5, 0.4].into_iter().enumerate() {
+            let mut m = start.clone();
+            m.motor.t_s = (m.motor.t_s * f).clamp(1e-3, 1.0);
+            let r = fit_with(&m, disc, segs, spec, seed ^ ((i as u64 + 1) << 12), 400);
+            if best.as_ref().is_none_or(|b| r.1 < b.1) {
+                best = Some(r);
+            }
+        }
+        return best.expect("three starts");
+    }
+    if sizes.is_empty() || base_has(&start, spec.effect) {
+        return fit_with(&start, disc, segs, spec, seed, 400);
+    }
+    let mut best: Option<(JointModel, f64)> = None;
+    for (i, &w) in sizes.iter().enumerate() {
+        let mut m = start.clone();
+        if spec.effect == Some(Effect::Backlash) {
+            m.effects.backlash = Some(Backlash {
+                enabled: true,
+                width_rad: w,
+            });
+        } else {
+            m.effects.coulomb_friction = Some(CoulombFriction {
+                enabled: true,
+                torque_nm: 0.0,
+                threshold_rad: Some(w),
+            });
+        }
+        let r = fit_with(&m, disc, segs, spec, seed ^ (i as u64 + 1) << 8, 300);
+        if best.as_ref().is_none_or(|b| r.1 < b.1) {
+            best = Some(r);
+        }
+    }
+    best.expect("three starts")
+}
+
+fn base_has(m: &JointModel, e: Option<Effect>) -> bool {
+    match e {
+        Some(Effect::Backlash) => m.effects.backlash.is_some(),
+        Some(Effect::CoulombFriction) => m.effects.coulomb_friction.is_some(),
+        _ => false,
+    }
+}
+
+fn fit_with(
+    start: &JointModel,
+    disc: &Discretisation,
+    segs: &[Segment],
+    spec: FitSpec,
+    seed: u64,
+    evals_per_param: usize,
+) -> (JointModel, f64) {
+    let start = start.clone();
+    let asym = start.effects.velocity_limit.is_some() || spec.effect == Some(Effect::VelocityLimit);
+    let fit_delay = spec.delay || spec.effect == Some(Effect::Delay);
+    // parameter vector: x0 + scale·z
+    let mut x0 = vec![start.motor.t_s.ln(), start.motor.d.ln()];
+    let mut scale = vec![0.4, 0.4];
+    let (vp, vn) = start
+        .effects
+        .velocity_limit
+        .as_ref()
+        .map_or((start.motor.v_max_rad_s, start.motor.v_max_rad_s), |v| {
+            (v.v_pos_rad_s, v.v_neg_rad_s)
+        });
+    if asym {
+        let (vp, vn) = if start.effects.velocity_limit.is_some() {
+            (vp, vn)
+        } else {
+            // start each direction just above the fastest recorded speed that way
+            let mut m = (0.0f64, 0.0f64);
+            for s in segs {
+                for w in s.measured.windows(2) {
+                    let v = (w[1] - w[0]) / disc.control_dt;
+                    m = (m.0.max(v), m.1.max(-v));
+                }
+            }
+            ((1.2 * m.0).clamp(0.1, vp), (1.2 * m.1).clamp(0.1, vn))
+        };
+        x0.extend([vp.ln(), vn.ln()]);
+        scale.extend([0.5, 0.5]);
+    } else {
+        x0.push(start.motor.v_max_rad_s.ln());
+        scale.push(0.5);
+    }
+    if fit_delay {
+        x0.push(start.delay_s());
+        scale.push(0.005);
+    }
+    let extra_at = x0.len();
+    match spec.effect {
+        Some(Effect::Backlash) => {
+            x0.push(
+                start
+                    .effects
+                    .backlash
+                    .as_ref()
+                    .map_or(0.005, |b| b.width_rad),
+            );
+            scale.push(0.01);
+        }
+        Some(Effect::CoulombFriction) => {
+            x0.push(
+                start
+                    .effects
+                    .coulomb_friction
+                    .as_ref()
+                    .and_then(|c| c.threshold_rad)
+                    .unwrap_or(0.005),
+            );
+            scale.push(0.01);
+        }
+        Some(Effect::SensorOffset) => {
+            // start from the mean residual
+            let r = residuals(&start, disc, segs);
+            let (s, n) = r
+                .iter()
+                .flatten()
+                .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+            x0.push(
+                start
+                    .effects
+                    .sensor_offset
+                    .as_ref()
+                    .map_or(0.0, |o| o.offset_rad)
+                    + if n > 0 { s / n as f64 } else { 0.0 },
+            );
+            scale.push(0.01);
+        }
+        Some(Effect::Gain) => {
+            x0.push(start.effects.gain.as_ref().map_or(1.0, |g| g.k).ln());
+            scale.push(0.05);
+        }
+        _ => {}
+    }
+    let build = |z: &[f64]| -> JointModel {
+        let x: Vec<f64> = z
+            .iter()
+            .zip(&x0)
+            .zip(&scale)
+            .map(|((z, x0), s)| x0 + s * z)
+            .collect();
+        let mut m = start.clone();
+        m.motor.t_s = x[0].exp().clamp(1e-3, 1.0);
+        m.motor.d = x[1].exp().clamp(0.05, 20.0);
+        let mut i = 2;
+        if asym {
+            let (p, n) = (x[2].exp().clamp(0.05, 500.0), x[3].exp().clamp(0.05, 500.0));
+            m.effects.velocity_limit = Some(VelocityLimit {
+                enabled: true,
+                v_pos_rad_s: p,
+                v_neg_rad_s: n,
+            });
+            m.motor.v_max_rad_s = p.max(n);
+            i += 2;
+        } else {
+            m.motor.v_max_rad_s = x[2].exp().clamp(0.05, 500.0);
+            i += 1;
+        }
+        if fit_delay {
+            set_delay(&mut m, x[i].clamp(0.0, 0.2));
+        }
+        let v = x.get(extra_at).copied().unwrap_or(0.0);
+        match spec.effect {
+            Some(Effect::Backlash) => {
+                m.effects.backlash = Some(Backlash {
+                    enabled: true,
+                    width_rad: v.abs(),
+                })
+            }
+            Some(Effect::CoulombFriction) => {
+                m.effects.coulomb_friction = Some(CoulombFriction {
+                    enabled: true,
+                    torque_nm: 0.0,
+                    threshold_rad: Some(v.abs()),
+                })
+            }
+            Some(Effect::SensorOffset) => {
+                m.effects.sensor_offset = Some(SensorOffset {
+                    enabled: true,
+                    offset_rad: v,
+                })
+            }
+            Some(Effect::Gain) => {
+                m.effects.gain = Some(Gain {
+                    enabled: true,
+                    k: v.exp(),
+                })
+            }
+            _ => {}
+        }
+        m
+    };
+    let cost = |z: &[f64]| {
+        // a soft wall keeps the search where the clamps are not active
+        let wall: f64 = z.iter().map(|v| (v.abs() - 12.0).max(0.0).powi(2)).sum();
+        sse(&build(z), disc, segs).0 + wall
+    };
+    let z0 = vec![0.0; x0.len()];
+    let opts = CmaOptions {
+        seed,
+        max_fevals: Some(evals_per_param * x0.len()),
+        tolfun: 1e-14,
+        tolx: 1e-6,
+        ..Default::default()
+    };
+    let (z, f) = match minimize(cost, &z0, 1.0, opts, Restarts::None) {
+        Ok(r) => (r.x, r.f),
+        Err(_) => (z0.clone(), cost(&z0)),
+    };
+    // never return worse than the start
+    let f0 = cost(&z0);
+    if f0 <= f {
+        (build(&z0), f0)
+    } else {
+        (build(&z), f)
+    }
+}
+
+/// Sets the dead time of a working model (the delay effect when present or when the motor has
+/// none, else the motor's).
+pub fn set_delay(m: &mut JointModel, d: f64) {
+    m.effects.delay = Some(Delay {
+        enabled: true,
+        delay_s: d,
+        sensor_s: 0.0,
+    });
+    m.motor.delay_s = d;
+}
+
+/// Lag-1 autocorrelation of residual series (pooled), clamped to [0, 0.999].
+pub fn lag1_autocorrelation(r: &[Vec<f64>]) -> f64 {
+    let (mut num, mut den) = (0.0, 0.0);
+    for s in r {
+        if s.len() < 3 {
+            continue;
+        }
+        let m = s.iter().sum::<f64>() / s.len() as f64;
+        for i in 0..s.len() {
+            den += (s[i] - m).powi(2);
+            if i > 0 {
+                num += (s[i] - m) * (s[i - 1] - m);
+            }
+        }
+    }
+    if den <= 0.0 {
+        0.0
+    } else {
+        (num / den).clamp(0.0, 0.999)
+    }
+}

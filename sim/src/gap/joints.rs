@@ -1,0 +1,634 @@
+//! The gap workflow on joint data (`trial,time_s,joint,command_rad,measured_rad`).
+
+use super::features::{features, Features};
+use super::fit::{fit, lag1_autocorrelation, residuals, sse, Effect, FitSpec, Segment};
+use super::model::ModelFile;
+use super::{Calibration, Finding, GapOptions, JointCalibration, Report, Rmse};
+use crate::error::{Result, SimError};
+use crate::joints::Joint;
+use crate::motor::chain::JointModel;
+use crate::motor::data::Recording;
+use crate::motor::model::Discretisation;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// One joint's data split into training and held-out trials.
+#[derive(Clone, Debug)]
+pub struct JointData {
+    /// The joint.
+    pub joint: Joint,
+    /// Training trials.
+    pub train: Vec<Segment>,
+    /// Held-out trials.
+    pub test: Vec<Segment>,
+}
+
+/// One accepted step of a joint's search.
+#[derive(Clone, Debug, Serialize)]
+pub struct Step {
+    /// The effect added.
+    pub effect: Effect,
+    /// Its fitted parameters.
+    pub params: Vec<(&'static str, f64)>,
+    /// Held-out SSE and sample count before and after (rad²).
+    pub heldout_sse_before: f64,
+    /// After.
+    pub heldout_sse_after: f64,
+    /// Held-out samples.
+    pub heldout_n: usize,
+    /// Change of the training BIC.
+    pub delta_bic: f64,
+    /// Training RMSE before → after, deg.
+    pub train_rmse_deg: (f64, f64),
+    /// A candidate that explains the data nearly as well (held-out ratio within 15 %).
+    pub runner_up: Option<(Effect, f64)>,
+    /// The model after the step.
+    #[serde(skip)]
+    pub model: JointModel,
+}
+
+/// A rejected or considered candidate, for the report.
+#[derive(Clone, Debug, Serialize)]
+pub struct Candidate {
+    /// Round (0-based).
+    pub round: usize,
+    /// The effect.
+    pub effect: Effect,
+    /// Fitted parameters.
+    pub params: Vec<(&'static str, f64)>,
+    /// Change of the training BIC.
+    pub delta_bic: f64,
+    /// Held-out RMSE after / before.
+    pub heldout_ratio: f64,
+    /// Whether it passed both tests.
+    pub passed: bool,
+}
+
+/// Everything the workflow learnt about one joint.
+#[derive(Clone, Debug, Serialize)]
+pub struct JointResult {
+    /// The joint.
+    pub joint: Joint,
+    /// Input model's RMSE (training, held-out), deg.
+    pub baseline: Rmse,
+    /// Calibrated model's RMSE, deg.
+    pub calibrated: Rmse,
+    /// Final RMSE, deg.
+    pub final_: Rmse,
+    /// Residual features of the calibrated model (training trials).
+    pub features_before: Features,
+    /// … and of the final model.
+    pub features_after: Features,
+    /// Effective sample count used by the BIC.
+    pub n_eff: f64,
+    /// Accepted steps.
+    pub steps: Vec<Step>,
+    /// Every candidate tried.
+    pub candidates: Vec<Candidate>,
+    /// Models: input, calibrated, final.
+    #[serde(skip)]
+    pub models: [JointModel; 3],
+}
+
+/// The whole analysis.
+#[derive(Clone, Debug)]
+pub struct Analysis {
+    /// report.json.
+    pub report: Report,
+    /// The output model.
+    pub model_out: ModelFile,
+    /// Per joint.
+    pub joints: Vec<JointResult>,
+    /// The split data.
+    pub data: Vec<JointData>,
+    /// Cumulative held-out RMSE (deg) over all joints after each stage: input, calibrated, then
+    /// each finding.
+    pub stages: Vec<(String, Rmse)>,
+}
+
+/// Splits a recording by joint into training and held-out trials.
+pub fn split(rec: &Recording, every: usize) -> Result<Vec<JointData>> {
+    if rec.trials.len() < 2 {
+        return Err(SimError::InvalidInput(format!(
+            "the gap workflow needs at least 2 trials (one to hold out), the data have {}",
+            rec.trials.len()
+        )));
+    }
+    let every = every.clamp(2, rec.trials.len());
+    let mut out: BTreeMap<Joint, JointData> = BTreeMap::new();
+    for (i, tr) in rec.trials.iter().enumerate() {
+        for (j, s) in &tr.joints {
+            if s.command.len() < 3 {
+                continue;
+            }
+            let d = out.entry(*j).or_insert_with(|| JointData {
+                joint: *j,
+                train: vec![],
+                test: vec![],
+            });
+            let seg = Segment {
+                trial: tr.id,
+                command: s.command.clone(),
+                measured: s.measured.clone(),
+            };
+            if i % every == every - 1 {
+                d.test.push(seg);
+            } else {
+                d.train.push(seg);
+            }
+        }
+    }
+    let data: Vec<JointData> = out.into_values().collect();
+    if data.is_empty() {
+        return Err(SimError::InvalidInput(
+            "the data hold no joint series".into(),
+        ));
+    }
+    for d in &data {
+        if d.train.is_empty() || d.test.is_empty() {
+            return Err(SimError::InvalidInput(format!(
+                "{} needs trials both for training and held out (has {} / {})",
+                d.joint.name(),
+                d.train.len(),
+                d.test.len()
+            )));
+        }
+    }
+    Ok(data)
+}
+
+fn rmse_deg(s: f64, n: usize) -> f64 {
+    if n == 0 {
+        0.0
+    } else {
+        (s / n as f64).sqrt().to_degrees()
+    }
+}
+
+fn pair(m: &JointModel, disc: &Discretisation, d: &JointData) -> Rmse {
+    let (a, na) = sse(m, disc, &d.train);
+    let (b, nb) = sse(m, disc, &d.test);
+    Rmse {
+        rmse: rmse_deg(a, na),
+        heldout_rmse: rmse_deg(b, nb),
+    }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn joint_seed(seed: u64, j: Joint, k: u64) -> u64 {
+    seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ ((j.index() as u64) << 32)
+        ^ k.wrapping_mul(0xBF58_476D_1CE4_E5B9)
+}
+
+/// Runs the workflow on `rec` with the model `model`.
+pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<Analysis> {
+    let disc = Discretisation::default();
+    let dt = rec
+        .trials
+        .iter()
+        .find(|t| t.time.len() > 1)
+        .map_or(disc.control_dt, |t| t.time[1] - t.time[0]);
+    if (dt - disc.control_dt).abs() > 1e-6 {
+        return Err(SimError::InvalidInput(format!(
+            "the data are sampled every {:.4} s; the motor model runs at the 10 ms control cycle",
+            dt
+        )));
+    }
+    let data = split(rec, opts.heldout_every)?;
+    let input: Vec<JointModel> = data
+        .iter()
+        .map(|d| model.joint_model(d.joint))
+        .collect::<Result<_>>()?;
+    let has_delay = input.iter().any(|m| m.delay_s() > 0.0);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads.max(1))
+        .build()
+        .map_err(|e| SimError::InvalidInput(format!("thread pool: {e}")))?;
+    let seed = opts.seed;
+    // 2. calibration: first each joint with its own dead time, the robot's is their median
+    let (robot_delay, calibrated): (Option<f64>, Vec<JointModel>) = pool.install(|| {
+        let robot_delay = if has_delay {
+            let mut ds: Vec<f64> = data
+                .par_iter()
+                .zip(&input)
+                .map(|(d, m)| {
+                    fit(
+                        m,
+                        &disc,
+                        &d.train,
+                        FitSpec {
+                            delay: true,
+                            effect: None,
+                        },
+                        joint_seed(seed, d.joint, 1),
+                    )
+                    .0
+                    .delay_s()
+                })
+                .collect();
+            Some(median(&mut ds))
+        } else {
+            None
+        };
+        let cal = data
+            .par_iter()
+            .zip(&input)
+            .map(|(d, m)| {
+                let mut m = m.clone();
+                if let Some(rd) = robot_delay {
+                    super::fit::set_delay(&mut m, rd);
+                }
+                fit(
+                    &m,
+                    &disc,
+                    &d.train,
+                    FitSpec {
+                        delay: false,
+                        effect: None,
+                    },
+                    joint_seed(seed, d.joint, 2),
+                )
+                .0
+            })
+            .collect();
+        (robot_delay, cal)
+    });
+    // 3–4. per joint: features and the search
+    let results: Vec<JointResult> = pool.install(|| {
+        data.par_iter()
+            .zip(input.par_iter().zip(calibrated.par_iter()))
+            .map(|(d, (m_in, m_cal))| search_joint(d, m_in, m_cal, &disc, dt, opts, has_delay))
+            .collect()
+    });
+    Ok(assemble(model, data, results, robot_delay, &disc))
+}
+
+fn search_joint(
+    d: &JointData,
+    m_in: &JointModel,
+    m_cal: &JointModel,
+    disc: &Discretisation,
+    dt: f64,
+    opts: &GapOptions,
+    has_delay: bool,
+) -> JointResult {
+    let res0 = residuals(m_cal, disc, &d.train);
+    let features_before = features(&d.train, &res0, dt);
+    let rho = lag1_autocorrelation(&res0);
+    let (s0, n) = sse(m_cal, disc, &d.train);
+    let n_eff = (n as f64 * (1.0 - rho) / (1.0 + rho)).clamp(20.0_f64.min(n as f64), n as f64);
+    let mut current = m_cal.clone();
+    let mut cur_train = s0;
+    let (mut cur_test, n_test) = sse(m_cal, disc, &d.test);
+    let mut steps: Vec<Step> = vec![];
+    let mut candidates: Vec<Candidate> = vec![];
+    let calibrated_rmse = pair(m_cal, disc, d);
+    for round in 0..opts.max_effects_per_joint {
+        if rmse_deg(cur_test, n_test) < opts.floor {
+            break;
+        }
+        // the null candidate: the same model refitted from where the last step left it; if that
+        // alone helps, the earlier fit had stopped short and it becomes the base to beat
+        let (m_null, s_null) = fit(
+            &current,
+            disc,
+            &d.train,
+            FitSpec {
+                delay: false,
+                effect: None,
+            },
+            joint_seed(opts.seed, d.joint, 9 + 10 * round as u64),
+        );
+        if s_null < cur_train {
+            current = m_null;
+            cur_train = s_null;
+            cur_test = sse(&current, disc, &d.test).0;
+        }
+        let mut best: Option<(f64, Step)> = None;
+        for (k, eff) in Effect::ALL.into_iter().enumerate() {
+            if steps.iter().any(|s| s.effect == eff) {
+                continue;
+            }
+            let (m1, s1) = fit(
+                &current,
+                disc,
+                &d.train,
+                FitSpec {
+                    delay: false,
+                    effect: Some(eff),
+                },
+                joint_seed(opts.seed, d.joint, 10 + 10 * round as u64 + k as u64),
+            );
+            // a joint-specific dead time is a finding only when it departs from the robot's
+            let params = eff.params_of(&m1);
+            let (t1, _) = sse(&m1, disc, &d.test);
+            let k_extra = eff.extra_params() as f64;
+            let dbic = n_eff * (s1.max(1e-300) / cur_train.max(1e-300)).ln() + k_extra * n_eff.ln();
+            let ratio = (t1 / cur_test.max(1e-300)).sqrt();
+            let departs = match eff {
+                Effect::Delay if has_delay => (m1.delay_s() - current.delay_s()).abs() >= 0.004,
+                _ => true,
+            };
+            let gain_deg = rmse_deg(cur_test, n_test) - rmse_deg(t1, n_test);
+            let passed = departs
+                && dbic < -opts.bic_threshold
+                && ratio <= opts.heldout_ratio
+                && gain_deg >= opts.min_gain;
+            candidates.push(Candidate {
+                round,
+                effect: eff,
+                params: params.clone(),
+                delta_bic: dbic,
+                heldout_ratio: ratio,
+                passed,
+            });
+            if passed {
+                // choose by held-out error with the parameter penalty
+                let score = n_eff * (t1.max(1e-300) / n_test as f64).ln() + k_extra * n_eff.ln();
+                if best.as_ref().is_none_or(|b| score < b.0) {
+                    best = Some((
+                        score,
+                        Step {
+                            effect: eff,
+                            params,
+                            heldout_sse_before: cur_test,
+                            heldout_sse_after: t1,
+                            heldout_n: n_test,
+                            delta_bic: dbic,
+                            train_rmse_deg: (rmse_deg(cur_train, n), rmse_deg(s1, n)),
+                            runner_up: None,
+                            model: m1,
+                        },
+                    ));
+                }
+            }
+        }
+        let Some((score, mut step)) = best else { break };
+        // say when another candidate explains the data almost as well (play and dry friction
+        // both leave a stick band and are hard to tell apart on a servo that does not overshoot)
+        if let Some(r) = candidates
+            .iter()
+            .filter(|c| c.round == round && c.passed && c.effect != step.effect)
+            .min_by(|a, b| a.heldout_ratio.total_cmp(&b.heldout_ratio))
+        {
+            let mine = (step.heldout_sse_after / step.heldout_sse_before.max(1e-300)).sqrt();
+            if r.heldout_ratio <= 1.15 * mine {
+                step.runner_up = Some((r.effect, r.heldout_ratio));
+            }
+        }
+        let _ = score;
+        current = step.model.clone();
+        cur_train = sse(&current, disc, &d.train).0;
+        cur_test = step.heldout_sse_after;
+        steps.push(step);
+    }
+    let res1 = residuals(&current, disc, &d.train);
+    JointResult {
+        joint: d.joint,
+        baseline: pair(m_in, disc, d),
+        calibrated: calibrated_rmse,
+        final_: pair(&current, disc, d),
+        features_before,
+        features_after: features(&d.train, &res1, dt),
+        n_eff,
+        steps,
+        candidates,
+        models: [m_in.clone(), m_cal.clone(), current],
+    }
+}
+
+fn main_param(p: &[(&'static str, f64)], eff: Effect) -> f64 {
+    match eff {
+        // the limited direction is the informative one
+        Effect::VelocityLimit => p[0].1.min(p[1].1),
+        _ => p[0].1,
+    }
+}
+
+fn assemble(
+    model: &ModelFile,
+    data: Vec<JointData>,
+    results: Vec<JointResult>,
+    robot_delay: Option<f64>,
+    disc: &Discretisation,
+) -> Analysis {
+    // group accepted steps: same effect and similar main parameter → one finding
+    struct Group {
+        effect: Effect,
+        members: Vec<(usize, usize)>, // (joint result index, step index)
+        first_step: usize,
+    }
+    let mut groups: Vec<Group> = vec![];
+    for (ji, r) in results.iter().enumerate() {
+        for (si, s) in r.steps.iter().enumerate() {
+            let v = main_param(&s.params, s.effect);
+            let g = groups.iter_mut().find(|g| {
+                g.effect == s.effect && {
+                    let (gj, gs) = g.members[0];
+                    let w = main_param(&results[gj].steps[gs].params, s.effect);
+                    ((v - w).abs() <= 0.15 * v.abs().max(w.abs()))
+                        && (v.signum() == w.signum() || v == 0.0)
+                }
+            });
+            match g {
+                Some(g) => {
+                    g.members.push((ji, si));
+                    g.first_step = g.first_step.min(si);
+                }
+                None => groups.push(Group {
+                    effect: s.effect,
+                    members: vec![(ji, si)],
+                    first_step: si,
+                }),
+            }
+        }
+    }
+    // order: by the round they were found in, then by the held-out error they removed
+    groups.sort_by(|a, b| {
+        let gain = |g: &Group| -> f64 {
+            g.members
+                .iter()
+                .map(|&(j, s)| {
+                    results[j].steps[s].heldout_sse_before - results[j].steps[s].heldout_sse_after
+                })
+                .sum()
+        };
+        a.first_step
+            .cmp(&b.first_step)
+            .then(gain(b).total_cmp(&gain(a)))
+    });
+    let mut findings = vec![];
+    for g in &groups {
+        let mut names: Vec<String> = g
+            .members
+            .iter()
+            .map(|&(j, _)| results[j].joint.name().to_string())
+            .collect();
+        names.sort();
+        let keys: Vec<&'static str> = results[g.members[0].0].steps[g.members[0].1]
+            .params
+            .iter()
+            .map(|p| p.0)
+            .collect();
+        let mut params = BTreeMap::new();
+        for (ki, k) in keys.iter().enumerate() {
+            let mut v: Vec<f64> = g
+                .members
+                .iter()
+                .map(|&(j, s)| results[j].steps[s].params[ki].1)
+                .collect();
+            params.insert(k.to_string(), median(&mut v));
+        }
+        let (mut sb, mut sa, mut n) = (0.0, 0.0, 0usize);
+        for &(j, s) in &g.members {
+            let st = &results[j].steps[s];
+            sb += st.heldout_sse_before;
+            sa += st.heldout_sse_after;
+            n += st.heldout_n;
+        }
+        let (j0, s0) = g.members[0];
+        let st = &results[j0].steps[s0];
+        let evidence = format!(
+            "{}: {}; fitted {} cuts its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}",
+            results[j0].joint.name(),
+            results[j0].features_before.summary(),
+            st.params
+                .iter()
+                .map(|(k, v)| format!("{k} = {v:.4}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            rmse_deg(st.heldout_sse_before, st.heldout_n),
+            rmse_deg(st.heldout_sse_after, st.heldout_n),
+            st.delta_bic,
+            match st.runner_up {
+                Some((e, r)) => format!(
+                    "; {} fits nearly as well (held-out ratio {:.2} vs {:.2})",
+                    e.name(),
+                    r,
+                    (st.heldout_sse_after / st.heldout_sse_before.max(1e-300)).sqrt()
+                ),
+                None => String::new(),
+            },
+            if g.members.len() > 1 {
+                format!("; the same on {} more joint(s)", g.members.len() - 1)
+            } else {
+                String::new()
+            }
+        );
+        findings.push(Finding {
+            effect: g.effect.name().to_string(),
+            joints: names,
+            params,
+            heldout_rmse_before: rmse_deg(sb, n),
+            heldout_rmse_after: rmse_deg(sa, n),
+            evidence,
+        });
+    }
+    // stages: cumulative error over all joints
+    let total = |pick: &dyn Fn(usize) -> JointModel| -> Rmse {
+        let (mut a, mut na, mut b, mut nb) = (0.0, 0, 0.0, 0);
+        for (i, d) in data.iter().enumerate() {
+            let m = pick(i);
+            let (s, n) = sse(&m, disc, &d.train);
+            a += s;
+            na += n;
+            let (s, n) = sse(&m, disc, &d.test);
+            b += s;
+            nb += n;
+        }
+        Rmse {
+            rmse: rmse_deg(a, na),
+            heldout_rmse: rmse_deg(b, nb),
+        }
+    };
+    let mut stages = vec![
+        (
+            "input model".to_string(),
+            total(&|i| results[i].models[0].clone()),
+        ),
+        (
+            "calibrated".to_string(),
+            total(&|i| results[i].models[1].clone()),
+        ),
+    ];
+    for (gi, g) in groups.iter().enumerate() {
+        let included =
+            |ji: usize, si: usize| groups[..=gi].iter().any(|h| h.members.contains(&(ji, si)));
+        let _ = g;
+        let m = total(&|ji| {
+            let r = &results[ji];
+            let mut m = r.models[1].clone();
+            for (si, s) in r.steps.iter().enumerate() {
+                if included(ji, si) {
+                    m = s.model.clone();
+                } else {
+                    break;
+                }
+            }
+            m
+        });
+        stages.push((format!("+ {}", findings[gi].effect), m));
+    }
+    // unexplained: a joint still far above the others' final error
+    let mut finals: Vec<f64> = results.iter().map(|r| r.final_.heldout_rmse).collect();
+    let med = median(&mut finals.clone());
+    finals.sort_by(f64::total_cmp);
+    let unexplained = results
+        .iter()
+        .any(|r| r.final_.heldout_rmse > (3.0 * med).max(0.5));
+    let mut model_out = model.clone();
+    for r in &results {
+        model_out.set_joint_model(r.joint, &r.models[2]);
+    }
+    model_out.source = format!(
+        "{} — calibrated and extended by `nao-kick gap` ({} finding(s))",
+        model.source,
+        findings.len()
+    );
+    let calibration = Calibration {
+        delay_s: robot_delay,
+        joints: results
+            .iter()
+            .map(|r| {
+                let m = &r.models[1].motor;
+                (
+                    r.joint.name().to_string(),
+                    JointCalibration {
+                        t_s: m.t_s,
+                        d: m.d,
+                        v_max_rad_s: m.v_max_rad_s,
+                    },
+                )
+            })
+            .collect(),
+    };
+    let report = Report {
+        channel: "joints".into(),
+        baseline: stages[0].1,
+        calibration,
+        findings,
+        final_: total(&|i| results[i].models[2].clone()),
+        unexplained,
+        model_out: "model.toml".into(),
+    };
+    Analysis {
+        report,
+        model_out,
+        joints: results,
+        data,
+        stages,
+    }
+}

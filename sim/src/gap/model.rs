@@ -1,0 +1,322 @@
+//! The model under test: the motor model (PT2 parameters per joint) plus the actuator effects
+//! and the turf's ball coefficients, in one file that both the gap workflow and the simulator
+//! read (`nao-kick gap --model`, `nao-kick --model` for every simulating command).
+//!
+//! ```toml
+//! source = "where the values come from"
+//! [motors.LKneePitch]          # the motor model (configs/motors.toml's fields)
+//! T_s = 0.019
+//! D = 1.5
+//! K = 1.0
+//! v_max_rad_s = 38.8
+//! delay_s = 0.03
+//! [actuator]                   # the world's [actuator] section, unchanged
+//! velocity_limit_from_urdf = true
+//! [actuator.default]
+//! delay = { delay_s = 0.03 }
+//! [actuator.joints.LKneePitch]
+//! velocity_limit = { v_pos_rad_s = 38.8, v_neg_rad_s = 38.8 }
+//! [turf]                       # the world's ball-on-turf coefficients
+//! rolling_resistance = 0.102
+//! viscous_drag_per_s = 0.0
+//! ```
+//!
+//! A joint's working model ([`JointModel`]) is its motor parameters with the merged effects on
+//! top. A symmetric velocity-limit effect is the motor's V_max (folded into it when read, written
+//! back as the effect so that the simulator runs the same limit); an asymmetric one stays an
+//! effect.
+
+use crate::config::{ActuatorConfig, WorldConfig};
+use crate::effects::{EffectSet, VelocityLimit};
+use crate::error::{Result, SimError};
+use crate::joints::Joint;
+use crate::motor::chain::JointModel;
+use crate::motor::model::{default_motor_params, MotorParams};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// The ball-on-turf part of a model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TurfModel {
+    /// Rolling-resistance coefficient: a rolling ball decelerates at coefficient·g.
+    pub rolling_resistance: f64,
+    /// Viscous drag, 1/s: the ball's speed also decays as exp(−c·t).
+    #[serde(default)]
+    pub viscous_drag_per_s: f64,
+}
+
+/// A model file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelFile {
+    /// Free text: where the model comes from.
+    #[serde(default)]
+    pub source: String,
+    /// Motor-model parameters by joint name.
+    pub motors: BTreeMap<String, MotorParams>,
+    /// Actuator and sensor effects, as in the world config.
+    pub actuator: ActuatorConfig,
+    /// Ball on turf.
+    pub turf: TurfModel,
+}
+
+impl ModelFile {
+    /// The shipped model: configs/motors.toml and the actuator and turf sections of
+    /// configs/world.toml.
+    pub fn default_model() -> ModelFile {
+        Self::from_world(&WorldConfig::embedded(), &default_motor_params())
+    }
+
+    /// A model from a world config and motor parameters.
+    pub fn from_world(cfg: &WorldConfig, motors: &BTreeMap<Joint, MotorParams>) -> ModelFile {
+        ModelFile {
+            source: "configs/motors.toml + configs/world.toml [actuator] and [turf]".into(),
+            motors: motors
+                .iter()
+                .map(|(j, p)| (j.name().to_string(), *p))
+                .collect(),
+            actuator: cfg.actuator.clone(),
+            turf: TurfModel {
+                rolling_resistance: cfg.turf.rolling_resistance,
+                viscous_drag_per_s: cfg.turf.viscous_drag_per_s,
+            },
+        }
+    }
+
+    /// Parses and checks a model file; errors name the file and field.
+    pub fn parse(text: &str, file: &str) -> Result<ModelFile> {
+        let m: ModelFile = toml::from_str(text).map_err(|e| SimError::ConfigParse {
+            file: file.into(),
+            message: e.to_string(),
+        })?;
+        let bad = |field: String, reason: String| SimError::InvalidConfig {
+            file: file.into(),
+            field,
+            reason,
+        };
+        for (name, p) in &m.motors {
+            if Joint::from_name(name).is_none() {
+                return Err(bad(format!("motors.{name}"), "unknown joint".into()));
+            }
+            if !p.is_valid() {
+                return Err(bad(
+                    format!("motors.{name}"),
+                    format!("T_s, D, v_max_rad_s must be positive and delay_s ≥ 0: {p:?}"),
+                ));
+            }
+        }
+        m.actuator
+            .default
+            .validate()
+            .map_err(|(f, r)| bad(format!("actuator.default.{f}"), r))?;
+        for (name, e) in &m.actuator.joints {
+            if Joint::from_name(name).is_none() {
+                return Err(bad(
+                    format!("actuator.joints.{name}"),
+                    "unknown joint".into(),
+                ));
+            }
+            e.validate()
+                .map_err(|(f, r)| bad(format!("actuator.joints.{name}.{f}"), r))?;
+        }
+        for (f, v) in [
+            ("turf.rolling_resistance", m.turf.rolling_resistance),
+            ("turf.viscous_drag_per_s", m.turf.viscous_drag_per_s),
+        ] {
+            if !v.is_finite() || v < 0.0 {
+                return Err(bad(f.into(), format!("must be finite and ≥ 0, got {v}")));
+            }
+        }
+        Ok(m)
+    }
+
+    /// Reads a model file.
+    pub fn load(path: &Path) -> Result<ModelFile> {
+        let text = std::fs::read_to_string(path).map_err(|e| SimError::Io {
+            path: path.into(),
+            source: e,
+        })?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// TOML text.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("plain data serialises")
+    }
+
+    /// The merged effects of one joint.
+    pub fn effects_for(&self, j: Joint) -> EffectSet {
+        match self.actuator.joints.get(j.name()) {
+            Some(e) => self.actuator.default.merged_with(e),
+            None => self.actuator.default.clone(),
+        }
+    }
+
+    /// The working model of one joint; an error when the file has no motor parameters for it.
+    pub fn joint_model(&self, j: Joint) -> Result<JointModel> {
+        let mut motor = *self.motors.get(j.name()).ok_or_else(|| {
+            SimError::InvalidInput(format!(
+                "the model has no motor parameters for {} (add [motors.{}])",
+                j.name(),
+                j.name()
+            ))
+        })?;
+        let mut effects = self.effects_for(j);
+        if let Some(v) = effects.velocity_limit.clone().filter(|v| v.enabled) {
+            if v.v_pos_rad_s == v.v_neg_rad_s {
+                motor.v_max_rad_s = v.v_pos_rad_s;
+                effects.velocity_limit = None;
+            }
+        } else {
+            effects.velocity_limit = None;
+        }
+        // the dead time in force is one number: keep the motor's in step with the effect
+        motor.delay_s = JointModel {
+            motor,
+            effects: effects.clone(),
+        }
+        .delay_s();
+        Ok(JointModel { motor, effects })
+    }
+
+    /// Writes a joint's working model back: motor parameters, and the joint's effect entry as
+    /// what differs from the default set (an effect the default has and the joint lacks is
+    /// written switched off).
+    pub fn set_joint_model(&mut self, j: Joint, m: &JointModel) {
+        let mut motor = m.motor;
+        motor.delay_s = m.delay_s();
+        self.motors.insert(j.name().to_string(), motor);
+        let mut e = m.effects.clone();
+        if e.velocity_limit.is_none() {
+            e.velocity_limit = Some(VelocityLimit {
+                enabled: true,
+                v_pos_rad_s: motor.v_max_rad_s,
+                v_neg_rad_s: motor.v_max_rad_s,
+            });
+        }
+        let d = &self.actuator.default;
+        macro_rules! diff {
+            ($f:ident) => {
+                match (&e.$f, &d.$f) {
+                    (a, b) if a == b => None,
+                    (Some(a), _) => Some(a.clone()),
+                    (None, Some(b)) => {
+                        let mut off = b.clone();
+                        off.enabled = false;
+                        Some(off)
+                    }
+                    (None, None) => None,
+                }
+            };
+        }
+        let entry = EffectSet {
+            delay: diff!(delay),
+            velocity_limit: diff!(velocity_limit),
+            backlash: diff!(backlash),
+            coulomb_friction: diff!(coulomb_friction),
+            sensor_offset: diff!(sensor_offset),
+            gain: diff!(gain),
+            quantisation: diff!(quantisation),
+            noise: diff!(noise),
+        };
+        if entry == EffectSet::default() {
+            self.actuator.joints.remove(j.name());
+        } else {
+            self.actuator.joints.insert(j.name().to_string(), entry);
+        }
+    }
+
+    /// The world config with this model's actuator effects and turf coefficients.
+    pub fn apply_to_world(&self, cfg: &WorldConfig) -> WorldConfig {
+        let mut c = cfg.clone();
+        c.actuator = self.actuator.clone();
+        c.turf.rolling_resistance = self.turf.rolling_resistance;
+        c.turf.viscous_drag_per_s = self.turf.viscous_drag_per_s;
+        c
+    }
+
+    /// The motor parameters by joint.
+    pub fn motor_params(&self) -> BTreeMap<Joint, MotorParams> {
+        self.motors
+            .iter()
+            .filter_map(|(n, p)| Joint::from_name(n).map(|j| (j, *p)))
+            .collect()
+    }
+
+    /// The same model without any dead time (the paper's starting point: a model that does not
+    /// know commands take 30 ms to show).
+    pub fn without_dead_time(&self) -> ModelFile {
+        let mut m = self.clone();
+        m.actuator.default.delay = None;
+        for e in m.actuator.joints.values_mut() {
+            e.delay = None;
+        }
+        for p in m.motors.values_mut() {
+            p.delay_s = 0.0;
+        }
+        m.source = format!("{} — dead time removed", self.source);
+        m
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_model_round_trips_through_its_file() {
+        let m = ModelFile::default_model();
+        let back = ModelFile::parse(&m.to_toml(), "x.toml").unwrap();
+        assert_eq!(m, back);
+        let k = m.joint_model(Joint::LKneePitch).unwrap();
+        assert!((k.delay_s() - 0.03).abs() < 1e-12);
+        assert!(
+            k.effects.velocity_limit.is_none(),
+            "symmetric limit folded into V_max"
+        );
+        assert!((k.motor.v_max_rad_s - 38.82).abs() < 1e-9);
+    }
+
+    #[test]
+    fn writing_a_joint_back_keeps_the_file_loadable_by_the_world() {
+        let mut m = ModelFile::default_model();
+        let mut k = m.joint_model(Joint::LKneePitch).unwrap();
+        k.effects.backlash = Some(crate::effects::Backlash {
+            enabled: true,
+            width_rad: 0.02,
+        });
+        k.motor.t_s = 0.025;
+        m.set_joint_model(Joint::LKneePitch, &k);
+        let back = ModelFile::parse(&m.to_toml(), "x.toml").unwrap();
+        assert_eq!(back.joint_model(Joint::LKneePitch).unwrap(), k);
+        let cfg = back.apply_to_world(&WorldConfig::embedded());
+        assert_eq!(
+            cfg.effects_for(Joint::LKneePitch)
+                .backlash
+                .unwrap()
+                .width_rad,
+            0.02
+        );
+        crate::World::new(&cfg).unwrap();
+    }
+
+    #[test]
+    fn model_file_errors_name_the_field() {
+        let mut m = ModelFile::default_model();
+        m.turf.rolling_resistance = -1.0;
+        let e = ModelFile::parse(&m.to_toml(), "bad.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("bad.toml") && e.contains("turf.rolling_resistance"),
+            "{e}"
+        );
+        let t = ModelFile::default_model()
+            .to_toml()
+            .replace("[motors.LKneePitch]", "[motors.LKnee]");
+        let e = ModelFile::parse(&t, "bad.toml").unwrap_err().to_string();
+        assert!(e.contains("motors.LKnee"), "{e}");
+    }
+}

@@ -1,0 +1,499 @@
+//! Data with hidden effects, recorded from the simulated robot, for the gap workflow's demo,
+//! tests and benchmark. The workflow only ever sees the CSV these produce; what was hidden is
+//! returned separately so that a test can score the workflow's answer.
+//!
+//! The robot is hung up (as on a stand) and 4–6 leg motors follow a seeded mix of steps, ramps
+//! and sine sweeps per trial. The base robot's servos are perturbed (kp, kd ± 25 % per joint) so
+//! that the workflow never sees the simulator's own base parameters.
+
+use super::fit::Effect;
+use crate::config::WorldConfig;
+use crate::effects::{
+    Backlash, CoulombFriction, Delay, EffectSet, Gain, SensorOffset, VelocityLimit,
+};
+use crate::error::Result;
+use crate::joints::{Joint, JointArray};
+use crate::motor::data::{Recording, Series, Trial};
+use crate::motor::identify::{leg_motors, perturbed_robot};
+use crate::world::World;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+/// An effect switched on in the data.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HiddenEffect {
+    /// Which.
+    pub effect: Effect,
+    /// On which joint.
+    pub joint: Joint,
+    /// Its parameters (catalogue names, SI).
+    pub params: Vec<(&'static str, f64)>,
+}
+
+/// A data set to record.
+#[derive(Clone, Debug)]
+pub struct Case {
+    /// The robot that produces the data (hidden effects applied).
+    pub world: WorldConfig,
+    /// Recorded joints.
+    pub joints: Vec<Joint>,
+    /// What is hidden in it.
+    pub hidden: Vec<HiddenEffect>,
+    /// Trials.
+    pub trials: usize,
+    /// Seconds per trial.
+    pub seconds: f64,
+    /// Seed of the commands.
+    pub seed: u64,
+    /// The command profile.
+    pub style: Style,
+}
+
+/// Command profiles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Style {
+    /// Every joint steps independently: step sizes 0.02–0.4 rad (log-uniform, both directions),
+    /// holds of 0.2–0.5 s. Steps show dead time and rate limits, small reversing steps show
+    /// play and friction, the many levels show offsets and gains.
+    Steps,
+    /// Steps, ramps and sine sweeps, all joints at once.
+    Mixed,
+    /// Steps, ramps and sine periods, one joint at a time.
+    TakingTurns,
+}
+
+/// See [`Style::Steps`].
+pub fn step_commands(
+    world: &World,
+    joints: &[Joint],
+    seconds: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<JointArray> {
+    let dt = world.config().physics.control_dt_s;
+    let n = (seconds / dt).round() as usize;
+    let stand = *world.stand_pose();
+    let mut out = vec![stand; n];
+    for &j in joints {
+        let spec = world.description().spec(j);
+        let a = amplitude_factor(j);
+        let c = stand[j.index()];
+        let (lo, hi) = (
+            (spec.lower + 0.05).max(c - 0.4 * a),
+            (spec.upper - 0.05).min(c + 0.4 * a),
+        );
+        let mut q = (c + a * rng.random_range(-0.2..0.2)).clamp(lo, hi);
+        let mut k = 0;
+        while k < n {
+            let hold = (rng.random_range(0.2..0.5) / dt) as usize;
+            for _ in 0..hold {
+                if k < n {
+                    out[k][j.index()] = q;
+                    k += 1;
+                }
+            }
+            let size = a * (0.02f64.ln() + rng.random::<f64>() * (0.4f64 / 0.02).ln()).exp();
+            let up = if rng.random::<bool>() { 1.0 } else { -1.0 };
+            let t = q + up * size;
+            q = if t > hi || t < lo {
+                (q - up * size).clamp(lo, hi)
+            } else {
+                t
+            };
+        }
+    }
+    out
+}
+
+fn amplitude_factor(j: Joint) -> f64 {
+    // roll and yaw joints swing the legs sideways into each other; keep them smaller
+    if j.name().contains("Roll") || j.name().contains("Yaw") {
+        0.5
+    } else {
+        1.0
+    }
+}
+
+/// Seeded command series for `joints` around the stand pose: per joint a mix of steps (hold
+/// 0.3–0.6 s), ramps (0.5–2 rad/s) and sine sweeps (0.7–2 Hz, 0.05–0.15 rad), within the joint
+/// limits less 0.05 rad. The first command is held for `settle` ticks before the returned series.
+pub fn commands(
+    world: &World,
+    joints: &[Joint],
+    seconds: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<JointArray> {
+    let dt = world.config().physics.control_dt_s;
+    let n = (seconds / dt).round() as usize;
+    let stand = *world.stand_pose();
+    let mut out = vec![stand; n];
+    // the joints take turns: in each 0.4 s window one joint moves (a step, a ramp or one sine
+    // period) while the others hold, so that one motor's motion barely disturbs the others
+    let w = (0.4 / dt).round() as usize;
+    let mut q: Vec<f64> = joints
+        .iter()
+        .map(|j| {
+            let spec = world.description().spec(*j);
+            let c = stand[j.index()];
+            (c + amplitude_factor(*j) * rng.random_range(-0.3..0.3))
+                .clamp(spec.lower + 0.05, spec.upper - 0.05)
+        })
+        .collect();
+    for (k, row) in out.iter_mut().enumerate() {
+        let _ = k;
+        for (ji, j) in joints.iter().enumerate() {
+            row[j.index()] = q[ji];
+        }
+    }
+    let mut win = 0usize;
+    while win * w < n {
+        let ji = win % joints.len();
+        let j = joints[ji];
+        let spec = world.description().spec(j);
+        let (lo, hi) = (spec.lower + 0.05, spec.upper - 0.05);
+        let a = amplitude_factor(j);
+        let c = stand[j.index()];
+        let start = win * w;
+        let end = ((win + 1) * w).min(n);
+        let q0 = q[ji];
+        let mut t = (c + a * rng.random_range(-0.3..0.3)).clamp(lo, hi);
+        if (t - q0).abs() < 0.05 * a {
+            t = (q0 + (0.1 * a).copysign(c - q0 + 1e-9)).clamp(lo, hi);
+        }
+        let kind = rng.random_range(0..3);
+        let (v, f, amp) = (
+            rng.random_range(0.8..3.0) * a,
+            rng.random_range(2.5..5.0),
+            a * rng.random_range(0.04..0.1),
+        );
+        for k in start..n {
+            let tau = (k - start) as f64 * dt;
+            let val = match kind {
+                0 => t,
+                1 => {
+                    let s = (v * tau / (t - q0).abs().max(1e-9)).min(1.0);
+                    q0 + (t - q0) * s
+                }
+                _ => {
+                    if tau * f <= 1.0 {
+                        (q0 + amp * (std::f64::consts::TAU * f * tau).sin()).clamp(lo, hi)
+                    } else {
+                        q0
+                    }
+                }
+            };
+            out[k][j.index()] = val;
+            let _ = end;
+        }
+        q[ji] = out[n - 1][j.index()];
+        win += 1;
+    }
+    out
+}
+
+/// The previous mixed profile, all joints moving at once (kept for comparison).
+pub fn commands_simultaneous(
+    world: &World,
+    joints: &[Joint],
+    seconds: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<JointArray> {
+    let dt = world.config().physics.control_dt_s;
+    let n = (seconds / dt).round() as usize;
+    let stand = *world.stand_pose();
+    let mut out = vec![stand; n];
+    for &j in joints {
+        let spec = world.description().spec(j);
+        let (lo, hi) = (spec.lower + 0.05, spec.upper - 0.05);
+        let a = amplitude_factor(j);
+        let c = stand[j.index()];
+        let level = |rng: &mut ChaCha8Rng| (c + a * rng.random_range(-0.3..0.3)).clamp(lo, hi);
+        let mut q = level(rng);
+        let mut k = 0;
+        while k < n {
+            match rng.random_range(0..3) {
+                0 => {
+                    // step
+                    let mut t = level(rng);
+                    if (t - q).abs() < 0.05 {
+                        t = (q + 0.1f64.copysign(c - q + 1e-9)).clamp(lo, hi);
+                    }
+                    q = t;
+                    let hold = (rng.random_range(0.3..0.6) / dt) as usize;
+                    for _ in 0..hold {
+                        if k < n {
+                            out[k][j.index()] = q;
+                            k += 1;
+                        }
+                    }
+                }
+                1 => {
+                    // ramp to a new level, then hold
+                    let t = level(rng);
+                    let v: f64 = rng.random_range(0.5..2.0) * a;
+                    let steps = ((t - q).abs() / (v * dt)).ceil().max(1.0) as usize;
+                    let q0 = q;
+                    for s in 1..=steps {
+                        if k < n {
+                            out[k][j.index()] = q0 + (t - q0) * s as f64 / steps as f64;
+                            k += 1;
+                        }
+                    }
+                    q = t;
+                    let hold = (rng.random_range(0.2..0.4) / dt) as usize;
+                    for _ in 0..hold {
+                        if k < n {
+                            out[k][j.index()] = q;
+                            k += 1;
+                        }
+                    }
+                }
+                _ => {
+                    // sine sweep about the current level
+                    let f: f64 = rng.random_range(0.7..2.0);
+                    let amp = a * rng.random_range(0.05..0.15);
+                    let periods = rng.random_range(1..=2) as f64;
+                    let steps = (periods / f / dt).round() as usize;
+                    let q0 = q;
+                    for s in 1..=steps {
+                        if k < n {
+                            let t = s as f64 * dt;
+                            out[k][j.index()] =
+                                (q0 + amp * (std::f64::consts::TAU * f * t).sin()).clamp(lo, hi);
+                            k += 1;
+                        }
+                    }
+                    q = out[(k - 1).min(n - 1)][j.index()];
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Records `case` from the simulated robot: per trial the robot is hung up, holds the trial's
+/// first command for 0.6 s, then follows the commands while every recorded joint's command and
+/// reading are logged at 100 Hz.
+pub fn record(case: &Case) -> Result<Recording> {
+    let mut world = World::new(&case.world)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(case.seed);
+    let mut rec = Recording::default();
+    let dt = case.world.physics.control_dt_s;
+    for id in 0..case.trials {
+        world.reset(case.seed.wrapping_add(id as u64));
+        world.set_suspended(true);
+        let mut cmds = match case.style {
+            Style::Steps => step_commands(&world, &case.joints, case.seconds, &mut rng),
+            Style::Mixed => commands_simultaneous(&world, &case.joints, case.seconds, &mut rng),
+            Style::TakingTurns => commands(&world, &case.joints, case.seconds, &mut rng),
+        };
+        // the two HipYawPitch joints are one motor: both get the same command
+        let (l, r) = (Joint::LHipYawPitch.index(), Joint::RHipYawPitch.index());
+        for c in &mut cmds {
+            if case.joints.contains(&Joint::RHipYawPitch)
+                && !case.joints.contains(&Joint::LHipYawPitch)
+            {
+                c[l] = c[r];
+            } else {
+                c[r] = c[l];
+            }
+        }
+        for _ in 0..60 {
+            world.control_step(&cmds[0])?;
+        }
+        let mut tr = Trial {
+            id: id as u64,
+            ..Default::default()
+        };
+        for j in &case.joints {
+            tr.joints.insert(*j, Series::default());
+        }
+        for (k, c) in cmds.iter().enumerate() {
+            tr.time.push(k as f64 * dt);
+            for j in &case.joints {
+                let s = tr.joints.get_mut(j).expect("inserted");
+                s.command.push(c[j.index()]);
+                s.measured.push(world.sensors().joint_angles[j.index()]);
+            }
+            world.control_step(c)?;
+        }
+        rec.trials.push(tr);
+    }
+    Ok(rec)
+}
+
+/// Switches `h` on in a world config (on top of the joint's own effects).
+pub fn apply(cfg: &mut WorldConfig, h: &HiddenEffect) {
+    let mut e = cfg
+        .actuator
+        .joints
+        .get(h.joint.name())
+        .cloned()
+        .unwrap_or_default();
+    let p = |k: &str| h.params.iter().find(|x| x.0 == k).map_or(0.0, |x| x.1);
+    match h.effect {
+        Effect::Delay => {
+            e.delay = Some(Delay {
+                enabled: true,
+                delay_s: p("delay_s"),
+                sensor_s: 0.0,
+            })
+        }
+        Effect::VelocityLimit => {
+            e.velocity_limit = Some(VelocityLimit {
+                enabled: true,
+                v_pos_rad_s: p("v_pos_rad_s"),
+                v_neg_rad_s: p("v_neg_rad_s"),
+            })
+        }
+        Effect::Backlash => {
+            e.backlash = Some(Backlash {
+                enabled: true,
+                width_rad: p("width_rad"),
+            })
+        }
+        Effect::CoulombFriction => {
+            e.coulomb_friction = Some(CoulombFriction {
+                enabled: true,
+                torque_nm: 0.0,
+                threshold_rad: Some(p("threshold_rad")),
+            })
+        }
+        Effect::SensorOffset => {
+            e.sensor_offset = Some(SensorOffset {
+                enabled: true,
+                offset_rad: p("offset_rad"),
+            })
+        }
+        Effect::Gain => {
+            e.gain = Some(Gain {
+                enabled: true,
+                k: p("k"),
+            })
+        }
+    }
+    let _ = EffectSet::default;
+    // the two HipYawPitch joints are one motor: an effect of it acts on both
+    if matches!(h.joint, Joint::LHipYawPitch | Joint::RHipYawPitch) {
+        let mut r = cfg
+            .actuator
+            .joints
+            .get(h.joint.mirror().name())
+            .cloned()
+            .unwrap_or_default();
+        r.delay = e.delay.clone().or(r.delay);
+        r.velocity_limit = e.velocity_limit.clone().or(r.velocity_limit);
+        r.backlash = e.backlash.clone().or(r.backlash);
+        r.coulomb_friction = e.coulomb_friction.clone().or(r.coulomb_friction);
+        r.gain = e.gain.clone().or(r.gain);
+        cfg.actuator
+            .joints
+            .insert(h.joint.mirror().name().to_string(), r);
+    }
+    cfg.actuator.joints.insert(h.joint.name().to_string(), e);
+}
+
+/// A seeded hidden effect of kind `effect` on `joint` of robot `cfg`: dead time 40–60 ms (the
+/// robot's is 30 ms), one direction limited to 1–2.5 rad/s, play 0.015–0.04 rad, friction
+/// threshold 0.01–0.025 rad, offset ±0.015–0.04 rad, gain 1 ± 0.04–0.1.
+pub fn hidden_effect(
+    cfg: &WorldConfig,
+    effect: Effect,
+    joint: Joint,
+    rng: &mut ChaCha8Rng,
+) -> HiddenEffect {
+    let sign = if rng.random::<bool>() { 1.0 } else { -1.0 };
+    let params = match effect {
+        Effect::Delay => {
+            let base = cfg.effects_for(joint).delay.map_or(0.0, |d| d.delay_s);
+            vec![("delay_s", base + 0.01 * rng.random_range(1..=3) as f64)]
+        }
+        Effect::VelocityLimit => {
+            let v = cfg
+                .effects_for(joint)
+                .velocity_limit
+                .map_or(10.0, |v| v.v_pos_rad_s.min(v.v_neg_rad_s));
+            let slow = rng.random_range(1.0..2.5);
+            if sign > 0.0 {
+                vec![("v_pos_rad_s", slow), ("v_neg_rad_s", v)]
+            } else {
+                vec![("v_pos_rad_s", v), ("v_neg_rad_s", slow)]
+            }
+        }
+        Effect::Backlash => vec![("width_rad", rng.random_range(0.015..0.04))],
+        Effect::CoulombFriction => vec![("threshold_rad", rng.random_range(0.01..0.025))],
+        Effect::SensorOffset => vec![("offset_rad", sign * rng.random_range(0.015..0.04))],
+        Effect::Gain => vec![("k", 1.0 + sign * rng.random_range(0.04..0.1))],
+    };
+    HiddenEffect {
+        effect,
+        joint,
+        params,
+    }
+}
+
+/// Data set number `index` of the hidden-effect benchmark: a perturbed robot, 4–6 seeded leg
+/// motors, `effects` hidden effects (the first one of kind `first`, a second one of a random
+/// kind on another joint), 11 trials of 3 s.
+pub fn hidden_case(base: &WorldConfig, seed: u64, effects: usize, first: Effect) -> Case {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6761_7073);
+    let mut world = perturbed_robot(base, 0.25, rng.random());
+    // HipYawPitch is left out as a hidden-effect site: the simulator's coupled pair (one motor,
+    // two hinges, both legs swinging) does not follow a PT2 even without effects (calibrated
+    // residual 0.9–1.9° against 0.04–0.5° for the other motors), see the README
+    let mut pool: Vec<Joint> = leg_motors()
+        .into_iter()
+        .filter(|j| *j != Joint::LHipYawPitch)
+        .collect();
+    pool.shuffle(&mut rng);
+    let n = rng.random_range(4..=6);
+    let mut joints: Vec<Joint> = pool[..n].to_vec();
+    joints.sort();
+    let mut hidden = vec![];
+    for i in 0..effects.min(joints.len()) {
+        let kind = if i == 0 {
+            first
+        } else {
+            loop {
+                let k = Effect::ALL[rng.random_range(0..Effect::ALL.len())];
+                if k != first {
+                    break k;
+                }
+            }
+        };
+        let h = hidden_effect(&world, kind, joints[i], &mut rng);
+        apply(&mut world, &h);
+        hidden.push(h);
+    }
+    // the hidden joints are the first ones drawn; the recorded order is sorted anyway
+    Case {
+        world,
+        joints,
+        hidden,
+        trials: 11,
+        seconds: 3.0,
+        seed,
+        style: Style::Steps,
+    }
+}
+
+/// The paper's story: the robot with its 30 ms dead time, six motors of the left leg.
+pub fn demo_case(base: &WorldConfig, seed: u64) -> Case {
+    Case {
+        world: base.clone(),
+        joints: vec![
+            Joint::LHipYawPitch,
+            Joint::LHipRoll,
+            Joint::LHipPitch,
+            Joint::LKneePitch,
+            Joint::LAnklePitch,
+            Joint::LAnkleRoll,
+        ],
+        hidden: vec![],
+        trials: 11,
+        seconds: 3.0,
+        seed,
+        style: Style::Steps,
+    }
+}

@@ -1,0 +1,597 @@
+//! `nao-kick gap`: the gap workflow on recorded data (report.json, model.toml, report.md, SVGs),
+//! the paper's demo, and the hidden-effect benchmark.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use nao_kick_sim::gap::ball::{self, BallRecording};
+use nao_kick_sim::gap::bench::{self, CaseScore};
+use nao_kick_sim::gap::fit::{residuals, Effect};
+use nao_kick_sim::gap::joints::{analyse, Analysis};
+use nao_kick_sim::gap::model::ModelFile;
+use nao_kick_sim::gap::{GapOptions, Report};
+use nao_kick_sim::io::write_atomic;
+use nao_kick_sim::motor::identify::simulate_delay_experiment;
+use nao_kick_sim::motor::model::Discretisation;
+use nao_kick_sim::motor::Recording;
+use nao_kick_sim::{Joint, WorldConfig};
+use plotters::prelude::*;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Which data.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Channel {
+    /// `trial,time_s,joint,command_rad,measured_rad`.
+    Joints,
+    /// `trial,time_s,x_m,y_m`.
+    Ball,
+}
+
+/// Arguments of `nao-kick gap`.
+#[derive(Args, Debug)]
+pub struct GapArgs {
+    /// Recorded data (CSV).
+    #[arg(long, required_unless_present_any = ["demo", "benchmark"])]
+    measured: Option<PathBuf>,
+    /// Which channel the data are.
+    #[arg(long, value_enum, default_value_t = Channel::Joints)]
+    channel: Channel,
+    /// Output folder.
+    #[arg(long, default_value = "runs/gap")]
+    out: PathBuf,
+    /// The paper's story on simulated data: joints — the robot has its 30 ms dead time, the model
+    /// none; ball — the turf rolls 30 % heavier than the model says.
+    #[arg(long)]
+    demo: bool,
+    /// The hidden-effect benchmark: this many data sets with effects (plus a third as many
+    /// effect-free ones); prints the table and writes benchmark.json.
+    #[arg(long)]
+    benchmark: Option<usize>,
+    /// Worker threads.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Seed of the fits (and of the demo / benchmark data).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+/// Runs the command. `model` is the global `--model` file.
+pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let opts = GapOptions {
+        seed: a.seed,
+        threads: a.threads,
+        ..Default::default()
+    };
+    if let Some(n) = a.benchmark {
+        return benchmark(cfg, n, &opts, &a.out);
+    }
+    let model_in = match model {
+        Some(p) => ModelFile::load(p)?,
+        None if a.demo && a.channel == Channel::Joints => {
+            ModelFile::default_model().without_dead_time()
+        }
+        None => ModelFile::default_model(),
+    };
+    match a.channel {
+        Channel::Joints => {
+            let rec = if a.demo {
+                eprintln!("demo: recording the paper's step experiment on the hung-up robot (30 ms dead time), 6 left-leg motors × 11 steps");
+                let joints = [
+                    Joint::LHipYawPitch,
+                    Joint::LHipRoll,
+                    Joint::LHipPitch,
+                    Joint::LKneePitch,
+                    Joint::LAnklePitch,
+                    Joint::LAnkleRoll,
+                ];
+                let rec = simulate_delay_experiment(cfg, &joints, 11, a.seed)?;
+                write_atomic(&a.out.join("measured.csv"), rec.to_csv().as_bytes())?;
+                rec
+            } else {
+                let p = a.measured.as_ref().expect("clap requires it");
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading {}", p.display()))?;
+                Recording::parse(&text, &p.display().to_string())?
+            };
+            let t = std::time::Instant::now();
+            let an = analyse(&rec, &model_in, &opts)?;
+            let secs = t.elapsed().as_secs_f64();
+            write_outputs_joints(&a.out, &an, &model_in, secs)?;
+            print_summary(&an.report, &a.out);
+        }
+        Channel::Ball => {
+            let rec = if a.demo {
+                let mut c = model_in.apply_to_world(cfg);
+                c.turf.rolling_resistance *= 1.3;
+                eprintln!(
+                    "demo: rolling 10 balls on turf with rolling resistance {:.4} (the model says {:.4})",
+                    c.turf.rolling_resistance, model_in.turf.rolling_resistance
+                );
+                let rec = ball::record(&c, 10, a.seed)?;
+                write_atomic(&a.out.join("measured.csv"), rec.to_csv().as_bytes())?;
+                rec
+            } else {
+                let p = a.measured.as_ref().expect("clap requires it");
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("reading {}", p.display()))?;
+                BallRecording::parse(&text, &p.display().to_string())?
+            };
+            let (report, out_model) = ball::analyse(&rec, &model_in, &opts)?;
+            write_report(&a.out, &report, &out_model)?;
+            ball_plot(
+                &a.out.join("ball.svg"),
+                &rec,
+                &model_in,
+                &out_model,
+                opts.heldout_every,
+            )?;
+            let mut md = String::from("# Gap report: ball\n\n");
+            stage_table_ball(&mut md, &report);
+            findings_md(&mut md, &report);
+            md += "\n![held-out balls](ball.svg)\n";
+            write_atomic(&a.out.join("report.md"), md.as_bytes())?;
+            print_summary(&report, &a.out);
+        }
+    }
+    Ok(())
+}
+
+fn print_summary(r: &Report, out: &Path) {
+    if r.findings.is_empty() {
+        println!("no missing effect found");
+    }
+    for f in &r.findings {
+        println!(
+            "finding: {} on [{}] {:?}: held-out {:.3} → {:.3}",
+            f.effect,
+            f.joints.join(", "),
+            f.params,
+            f.heldout_rmse_before,
+            f.heldout_rmse_after
+        );
+    }
+    if r.unexplained {
+        println!("unexplained residual remains (see report.md)");
+    }
+    println!(
+        "held-out RMSE: input {:.3}, final {:.3}; wrote {}/report.json, model.toml, report.md",
+        r.baseline.heldout_rmse,
+        r.final_.heldout_rmse,
+        out.display()
+    );
+}
+
+fn write_report(out: &Path, r: &Report, m: &ModelFile) -> Result<()> {
+    let text = serde_json::to_string_pretty(r)? + "\n";
+    write_atomic(&out.join("report.json"), text.as_bytes())?;
+    write_atomic(&out.join("model.toml"), m.to_toml().as_bytes())?;
+    Ok(())
+}
+
+fn findings_md(md: &mut String, r: &Report) {
+    md.push_str("\n## Findings\n\n");
+    if r.findings.is_empty() {
+        md.push_str("No missing effect found.\n");
+    }
+    for f in &r.findings {
+        let _ = writeln!(
+            md,
+            "- **{}** on {}: {} — held-out RMSE {:.3} → {:.3}.  \n  Evidence: {}",
+            f.effect,
+            if f.joints.is_empty() {
+                "the turf".to_string()
+            } else {
+                f.joints.join(", ")
+            },
+            f.params
+                .iter()
+                .map(|(k, v)| format!("{k} = {v:.4}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            f.heldout_rmse_before,
+            f.heldout_rmse_after,
+            f.evidence
+        );
+    }
+    if r.unexplained {
+        md.push_str("\n**Unexplained residual**: an error remains that no catalogue effect explains (see the joint table).\n");
+    }
+}
+
+fn stage_table_ball(md: &mut String, r: &Report) {
+    md.push_str("| step | RMSE training [m] | RMSE held out [m] |\n|---|---|---|\n");
+    let _ = writeln!(
+        md,
+        "| input model | {:.4} | {:.4} |",
+        r.baseline.rmse, r.baseline.heldout_rmse
+    );
+    let _ = writeln!(
+        md,
+        "| final | {:.4} | {:.4} |",
+        r.final_.rmse, r.final_.heldout_rmse
+    );
+}
+
+fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f64) -> Result<()> {
+    write_report(out, &an.report, &an.model_out)?;
+    let mut md = String::from("# Gap report: joints\n\n");
+    let _ = writeln!(
+        md,
+        "Model under test: {}. {} joints, {} training and {} held-out trials per joint; analysed in {:.1} s.\n",
+        model_in.source,
+        an.data.len(),
+        an.data.first().map_or(0, |d| d.train.len()),
+        an.data.first().map_or(0, |d| d.test.len()),
+        secs
+    );
+    md.push_str("## The error at each step (all joints, degrees)\n\n| step | RMSE training | RMSE held out |\n|---|---|---|\n");
+    for (name, r) in &an.stages {
+        let _ = writeln!(md, "| {name} | {:.3} | {:.3} |", r.rmse, r.heldout_rmse);
+    }
+    let _ =
+        writeln!(
+            md,
+            "\nCalibration (not a finding): robot-wide dead time {}.\n",
+            an.report.calibration.delay_s.map_or(
+                "— (the model has none)".to_string(),
+                |d| format!("{:.1} ms", d * 1e3)
+            )
+        );
+    md.push_str("## Per joint\n\n| joint | T [ms] | D | V [rad/s] | input | calibrated | final (held out, °) | effects added |\n|---|---|---|---|---|---|---|---|\n");
+    for j in &an.joints {
+        let c = &an.report.calibration.joints[j.joint.name()];
+        let _ = writeln!(
+            md,
+            "| {} | {:.1} | {:.2} | {:.1} | {:.3} | {:.3} | {:.3} | {} |",
+            j.joint.name(),
+            c.t_s * 1e3,
+            c.d,
+            c.v_max_rad_s,
+            j.baseline.heldout_rmse,
+            j.calibrated.heldout_rmse,
+            j.final_.heldout_rmse,
+            j.steps
+                .iter()
+                .map(|s| s.effect.name())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    md.push_str("\n## Where the calibrated model's error sits (training trials, RMS °)\n\n| joint | all | after steps | reversals | steady | high velocity | moving + | moving − | steady mean | slope °/rad |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    for j in &an.joints {
+        let f = &j.features_before;
+        let _ = writeln!(
+            md,
+            "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:+.3} | {:+.2} |",
+            j.joint.name(),
+            f.all_deg,
+            f.transient_deg,
+            f.reversal_deg,
+            f.steady_deg,
+            f.high_velocity_deg,
+            f.moving_pos_deg,
+            f.moving_neg_deg,
+            f.steady_mean_deg,
+            f.proportional_deg_per_rad
+        );
+    }
+    findings_md(&mut md, &an.report);
+    md.push_str(
+        "\n## Candidates tried (held-out RMSE ratio, training ΔBIC; ✓ = accepted test passed)\n\n",
+    );
+    for j in &an.joints {
+        let line: Vec<String> = j
+            .candidates
+            .iter()
+            .map(|c| {
+                format!(
+                    "r{} {} {:.2}/{:.0}{}",
+                    c.round,
+                    c.effect.name(),
+                    c.heldout_ratio,
+                    c.delta_bic,
+                    if c.passed { " ✓" } else { "" }
+                )
+            })
+            .collect();
+        let _ = writeln!(
+            md,
+            "- {}: {}",
+            j.joint.name(),
+            if line.is_empty() {
+                "at the noise floor, not searched".to_string()
+            } else {
+                line.join("; ")
+            }
+        );
+    }
+    // plots: the joints with findings (all joints when there are none)
+    let disc = Discretisation::default();
+    let mut plotted = vec![];
+    for (ji, j) in an.joints.iter().enumerate() {
+        if !j.steps.is_empty() || an.report.findings.is_empty() {
+            let d = &an.data[ji];
+            let seg = &d.test[0];
+            let before = j.models[1].predict(&disc, &seg.command, seg.measured[0]);
+            let after = j.models[2].predict(&disc, &seg.command, seg.measured[0]);
+            let name = format!("joint_{}.svg", j.joint.name());
+            joint_plot(
+                &out.join(&name),
+                j.joint,
+                seg.trial,
+                &seg.command,
+                &seg.measured,
+                &before,
+                &after,
+            )?;
+            plotted.push(name);
+        }
+    }
+    md.push_str("\n## Held-out trials, measured vs simulated before and after\n\n");
+    for p in plotted {
+        let _ = writeln!(md, "![{p}]({p})");
+    }
+    let _ = residuals; // (the tables above come from the analysis)
+    write_atomic(&out.join("report.md"), md.as_bytes())?;
+    Ok(())
+}
+
+fn joint_plot(
+    path: &Path,
+    j: Joint,
+    trial: u64,
+    cmd: &[f64],
+    meas: &[f64],
+    before: &[f64],
+    after: &[f64],
+) -> Result<()> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 420)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let deg = |v: &[f64]| v.iter().map(|x| x.to_degrees()).collect::<Vec<_>>();
+        let all: Vec<f64> = deg(cmd)
+            .into_iter()
+            .chain(deg(meas))
+            .chain(deg(before))
+            .chain(deg(after))
+            .collect();
+        let (lo, hi) = all
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(*x), b.max(*x))
+            });
+        let pad = 0.05 * (hi - lo).max(1.0);
+        let t_end = cmd.len() as f64 * 0.01;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("{} — held-out trial {}", j.name(), trial),
+                ("sans-serif", 18),
+            )
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..t_end, (lo - pad)..(hi + pad))?;
+        chart
+            .configure_mesh()
+            .x_desc("t [s]")
+            .y_desc("angle [°]")
+            .draw()?;
+        let series = |v: &[f64]| {
+            v.iter()
+                .enumerate()
+                .map(|(i, y)| (i as f64 * 0.01, y.to_degrees()))
+                .collect::<Vec<_>>()
+        };
+        chart
+            .draw_series(LineSeries::new(
+                series(cmd),
+                RGBColor(160, 160, 160).stroke_width(1),
+            ))?
+            .label("command")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RGBColor(160, 160, 160)));
+        chart
+            .draw_series(LineSeries::new(series(meas), BLACK.stroke_width(2)))?
+            .label("measured")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK));
+        chart
+            .draw_series(LineSeries::new(series(before), RED.stroke_width(1)))?
+            .label("model before")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], RED));
+        chart
+            .draw_series(LineSeries::new(series(after), BLUE.stroke_width(1)))?
+            .label("model after")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLUE));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
+        root.present()?;
+    }
+    write_atomic(path, svg.as_bytes())?;
+    Ok(())
+}
+
+fn ball_plot(
+    path: &Path,
+    rec: &BallRecording,
+    before: &ModelFile,
+    after: &ModelFile,
+    every: usize,
+) -> Result<()> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 500)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let test: Vec<_> = rec
+            .trials
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| i % every.max(2) == every.max(2) - 1)
+            .map(|(_, t)| t)
+            .collect();
+        let xmax = rec
+            .trials
+            .iter()
+            .flat_map(|t| t.x.iter())
+            .fold(1.0f64, |a, b| a.max(*b))
+            * 1.1;
+        let ymax = rec
+            .trials
+            .iter()
+            .flat_map(|t| t.y.iter())
+            .fold(0.2f64, |a, b| a.max(b.abs()))
+            * 1.2;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                "held-out balls: measured (black), model before (red), after (blue)",
+                ("sans-serif", 16),
+            )
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..xmax, -ymax..ymax)?;
+        chart
+            .configure_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .draw()?;
+        for tr in test {
+            chart.draw_series(LineSeries::new(
+                tr.x.iter().zip(&tr.y).map(|(a, b)| (*a, *b)),
+                BLACK.stroke_width(2),
+            ))?;
+            for (m, c) in [(before, RED), (after, BLUE)] {
+                let p = ball::predict(tr, m.turf.rolling_resistance, m.turf.viscous_drag_per_s);
+                chart.draw_series(LineSeries::new(
+                    p.iter().map(|q| (q[0], q[1])),
+                    c.stroke_width(1),
+                ))?;
+                if let Some(end) = p.last() {
+                    chart.draw_series(std::iter::once(Circle::new(
+                        (end[0], end[1]),
+                        4,
+                        c.filled(),
+                    )))?;
+                }
+            }
+        }
+        root.present()?;
+    }
+    write_atomic(path, svg.as_bytes())?;
+    Ok(())
+}
+
+fn benchmark(cfg: &WorldConfig, n: usize, opts: &GapOptions, out: &Path) -> Result<()> {
+    if n == 0 {
+        bail!("--benchmark needs at least one data set");
+    }
+    let n_free = n.div_ceil(3).max(1);
+    let total = n + n_free;
+    let bar = indicatif::ProgressBar::new(total as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} data sets  {msg}  ETA {eta}")
+            .expect("template"),
+    );
+    let mut scores: Vec<(bool, CaseScore)> = vec![];
+    let mut hits = 0;
+    for k in 0..total {
+        let free = k >= n;
+        let idx = if free { k - n } else { k };
+        let (_, sc) = bench::run_case(cfg, idx, free, opts.seed, opts)?;
+        if sc.hit == !free || (free && sc.found.is_empty()) {
+            hits += 1;
+        }
+        bar.set_message(format!("{hits}/{} as expected", k + 1));
+        bar.inc(1);
+        scores.push((free, sc));
+    }
+    bar.finish_and_clear();
+    // table: effect × hit rate × parameter error × gap shrink
+    let mut md = String::new();
+    let _ = writeln!(md, "| effect | data sets | named right (effect and joint) | median parameter error | worst parameter error | median gap shrink | worst gap shrink |");
+    md.push_str("|---|---|---|---|---|---|---|\n");
+    let mut all_hit = (0, 0);
+    for e in Effect::ALL {
+        let mut n_e = 0;
+        let mut named = 0;
+        let mut errs = vec![];
+        let mut shrinks = vec![];
+        for (free, sc) in &scores {
+            if *free {
+                continue;
+            }
+            for (hi, h) in sc.hidden.iter().enumerate() {
+                if h.effect != e {
+                    continue;
+                }
+                n_e += 1;
+                let ok = sc
+                    .found
+                    .iter()
+                    .any(|(fe, fj)| fe == e.name() && fj.iter().any(|j| j == h.joint.name()));
+                if ok {
+                    named += 1;
+                }
+                if let Some(p) = sc.param_error[hi] {
+                    errs.push(p);
+                }
+                shrinks.push(sc.shrink);
+            }
+        }
+        let med = |mut v: Vec<f64>| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            }
+        };
+        let worst_e = errs.iter().copied().fold(f64::NAN, f64::max);
+        let worst_s = shrinks.iter().copied().fold(f64::NAN, f64::min);
+        let _ = writeln!(
+            md,
+            "| {} | {} | {}/{} | {:.1} % | {:.1} % | {:.1}× | {:.1}× |",
+            e.name(),
+            n_e,
+            named,
+            n_e,
+            100.0 * med(errs),
+            100.0 * worst_e,
+            med(shrinks),
+            worst_s
+        );
+    }
+    for (free, sc) in &scores {
+        if !*free {
+            all_hit.1 += 1;
+            if sc.hit {
+                all_hit.0 += 1;
+            }
+        }
+    }
+    let fp = scores
+        .iter()
+        .filter(|(f, s)| *f && !s.found.is_empty())
+        .count();
+    let slow = scores.iter().map(|(_, s)| s.analyse_s).fold(0.0, f64::max);
+    let _ = writeln!(
+        md,
+        "\nData sets with effects: {}/{} exactly right (every hidden effect named on its joint, nothing else named). Effect-free data sets with a finding: {}/{}. Slowest analysis {:.1} s on {} threads.",
+        all_hit.0, all_hit.1, fp, n_free, slow, opts.threads
+    );
+    println!("{md}");
+    let js = serde_json::json!({
+        "cases": scores.iter().map(|(free, s)| serde_json::json!({"effect_free": free, "score": s})).collect::<Vec<_>>(),
+        "exactly_right": all_hit.0, "with_effects": all_hit.1,
+        "effect_free_with_finding": fp, "effect_free": n_free,
+    });
+    write_atomic(
+        &out.join("benchmark.json"),
+        (serde_json::to_string_pretty(&js)? + "\n").as_bytes(),
+    )?;
+    write_atomic(&out.join("benchmark.md"), md.as_bytes())?;
+    Ok(())
+}

@@ -1,0 +1,106 @@
+//! The gap workflow on data in which an effect is hidden: the workflow sees only the recording,
+//! the test scores its answer against what was hidden (sim/src/gap/bench.rs). A fast subset of
+//! the benchmark that `nao-kick gap --benchmark 30` prints in full.
+
+use nao_kick_sim::gap::ball::{self, BallRecording};
+use nao_kick_sim::gap::bench::run_case;
+use nao_kick_sim::gap::joints::analyse;
+use nao_kick_sim::gap::model::ModelFile;
+use nao_kick_sim::gap::GapOptions;
+use nao_kick_sim::motor::identify::simulate_delay_experiment;
+use nao_kick_sim::{Joint, WorldConfig};
+
+#[test]
+fn the_papers_story_names_a_dead_time_near_30_ms_that_the_model_lacked() {
+    let cfg = WorldConfig::embedded();
+    let joints = [
+        Joint::LHipYawPitch,
+        Joint::LHipRoll,
+        Joint::LHipPitch,
+        Joint::LKneePitch,
+        Joint::LAnklePitch,
+        Joint::LAnkleRoll,
+    ];
+    let rec = simulate_delay_experiment(&cfg, &joints, 11, 1).unwrap();
+    let model = ModelFile::default_model().without_dead_time();
+    let a = analyse(&rec, &model, &GapOptions::default()).unwrap();
+    let f = &a.report.findings[0];
+    assert_eq!(f.effect, "delay");
+    // tolerance 20 %: the simulated servo is a PD loop on an inertia, not the model's PT2, so
+    // the fitted dead time absorbs a few ms of the servo's own lag
+    let d = f.params["delay_s"];
+    assert!((d - 0.03).abs() <= 0.006, "delay {d}");
+    assert!(f.joints.len() >= 5, "{:?}", f.joints);
+    assert!(
+        f.heldout_rmse_before / f.heldout_rmse_after >= 4.0,
+        "{} → {}",
+        f.heldout_rmse_before,
+        f.heldout_rmse_after
+    );
+}
+
+#[test]
+fn hidden_dead_time_play_and_offset_are_named_on_their_joints_with_their_parameters() {
+    // the single-effect data sets among the benchmark's first six (0: a dead time, 2: gear play,
+    // 4: a sensor offset); the parameter tolerance is the 20 %
+    let cfg = WorldConfig::embedded();
+    let opts = GapOptions::default();
+    for idx in [0usize, 2, 4] {
+        let (_, sc) = run_case(&cfg, idx, false, 1, &opts).unwrap();
+        assert!(
+            sc.hit,
+            "case {idx}: hidden {:?}, found {:?}",
+            sc.hidden, sc.found
+        );
+        for e in &sc.param_error {
+            assert!(
+                e.is_some_and(|e| e <= 0.2),
+                "case {idx}: parameter errors {:?}",
+                sc.param_error
+            );
+        }
+        // a regression guard, not the 3×: a hidden dead time leaves the PD servo's own
+        // mismatch to the PT2 (≈ 0.15–0.2°) and shrinks the gap 2.3× in the benchmark's median
+        assert!(sc.shrink >= 2.0, "case {idx}: shrink {}", sc.shrink);
+    }
+}
+
+#[test]
+fn effect_free_data_give_no_finding() {
+    let cfg = WorldConfig::embedded();
+    let opts = GapOptions::default();
+    for idx in 0..2 {
+        let (_, sc) = run_case(&cfg, idx, true, 1, &opts).unwrap();
+        assert!(
+            sc.found.is_empty(),
+            "effect-free set {idx}: found {:?}",
+            sc.found
+        );
+    }
+}
+
+#[test]
+fn ball_channel_names_a_changed_rolling_resistance_within_15_percent() {
+    let cfg = WorldConfig::embedded();
+    let model = ModelFile::default_model();
+    let mut turf = cfg.clone();
+    turf.turf.rolling_resistance = 0.102 * 0.7;
+    let rec = ball::record(&turf, 10, 3).unwrap();
+    // the workflow reads the CSV, as a user's tool would write it
+    let rec = BallRecording::parse(&rec.to_csv(), "balls.csv").unwrap();
+    let (r, out) = ball::analyse(&rec, &model, &GapOptions::default()).unwrap();
+    assert_eq!(r.findings.len(), 1, "{:?}", r.findings);
+    assert_eq!(r.findings[0].effect, "rolling_resistance");
+    let c = r.findings[0].params["coefficient"];
+    assert!((c - 0.0714).abs() / 0.0714 <= 0.15, "coefficient {c}");
+    assert_eq!(out.turf.rolling_resistance, c);
+    assert!(r.final_.heldout_rmse * 3.0 < r.baseline.heldout_rmse);
+}
+
+#[test]
+fn unchanged_turf_gives_no_ball_finding() {
+    let cfg = WorldConfig::embedded();
+    let rec = ball::record(&cfg, 10, 4).unwrap();
+    let (r, _) = ball::analyse(&rec, &ModelFile::default_model(), &GapOptions::default()).unwrap();
+    assert!(r.findings.is_empty(), "{:?}", r.findings);
+}
