@@ -5,7 +5,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use nao_kick_sim::gap::ball::{self, BallRecording};
 use nao_kick_sim::gap::bench::{self, CaseScore};
-use nao_kick_sim::gap::fit::{residuals, Effect};
+use nao_kick_sim::gap::fit::Effect;
 use nao_kick_sim::gap::joints::{analyse, Analysis};
 use nao_kick_sim::gap::model::ModelFile;
 use nao_kick_sim::gap::{GapOptions, Report};
@@ -332,7 +332,6 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
     for p in plotted {
         let _ = writeln!(md, "![{p}]({p})");
     }
-    let _ = residuals; // (the tables above come from the analysis)
     write_atomic(&out.join("report.md"), md.as_bytes())?;
     Ok(())
 }

@@ -376,7 +376,7 @@ fn search_joint(
                 }
             }
         }
-        let Some((score, mut step)) = best else { break };
+        let Some((_, mut step)) = best else { break };
         // say when another candidate explains the data almost as well (play and dry friction
         // both leave a stick band and are hard to tell apart on a servo that does not overshoot)
         if let Some(r) = candidates
@@ -389,7 +389,6 @@ fn search_joint(
                 step.runner_up = Some((r.effect, r.heldout_ratio));
             }
         }
-        let _ = score;
         current = step.model.clone();
         cur_train = sse(&current, disc, &d.train).0;
         cur_test = step.heldout_sse_after;
@@ -564,10 +563,9 @@ fn assemble(
             total(&|i| results[i].models[1].clone()),
         ),
     ];
-    for (gi, g) in groups.iter().enumerate() {
+    for gi in 0..groups.len() {
         let included =
             |ji: usize, si: usize| groups[..=gi].iter().any(|h| h.members.contains(&(ji, si)));
-        let _ = g;
         let m = total(&|ji| {
             let r = &results[ji];
             let mut m = r.models[1].clone();
@@ -584,8 +582,7 @@ fn assemble(
     }
     // unexplained: a joint still far above the others' final error
     let mut finals: Vec<f64> = results.iter().map(|r| r.final_.heldout_rmse).collect();
-    let med = median(&mut finals.clone());
-    finals.sort_by(f64::total_cmp);
+    let med = median(&mut finals);
     let unexplained = results
         .iter()
         .any(|r| r.final_.heldout_rmse > (3.0 * med).max(0.5));

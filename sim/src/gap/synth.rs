@@ -8,9 +8,7 @@
 
 use super::fit::Effect;
 use crate::config::WorldConfig;
-use crate::effects::{
-    Backlash, CoulombFriction, Delay, EffectSet, Gain, SensorOffset, VelocityLimit,
-};
+use crate::effects::{Backlash, CoulombFriction, Delay, Gain, SensorOffset, VelocityLimit};
 use crate::error::Result;
 use crate::joints::{Joint, JointArray};
 use crate::motor::data::{Recording, Series, Trial};
@@ -140,8 +138,7 @@ pub fn commands(
                 .clamp(spec.lower + 0.05, spec.upper - 0.05)
         })
         .collect();
-    for (k, row) in out.iter_mut().enumerate() {
-        let _ = k;
+    for row in out.iter_mut() {
         for (ji, j) in joints.iter().enumerate() {
             row[j.index()] = q[ji];
         }
@@ -155,7 +152,6 @@ pub fn commands(
         let a = amplitude_factor(j);
         let c = stand[j.index()];
         let start = win * w;
-        let end = ((win + 1) * w).min(n);
         let q0 = q[ji];
         let mut t = (c + a * rng.random_range(-0.3..0.3)).clamp(lo, hi);
         if (t - q0).abs() < 0.05 * a {
@@ -184,7 +180,6 @@ pub fn commands(
                 }
             };
             out[k][j.index()] = val;
-            let _ = end;
         }
         q[ji] = out[n - 1][j.index()];
         win += 1;
@@ -373,7 +368,6 @@ pub fn apply(cfg: &mut WorldConfig, h: &HiddenEffect) {
             })
         }
     }
-    let _ = EffectSet::default;
     // the two HipYawPitch joints are one motor: an effect of it acts on both
     if matches!(h.joint, Joint::LHipYawPitch | Joint::RHipYawPitch) {
         let mut r = cfg
