@@ -10,7 +10,6 @@ use nao_kick_sim::gap::joints::{analyse, Analysis};
 use nao_kick_sim::gap::model::ModelFile;
 use nao_kick_sim::gap::{GapOptions, Report};
 use nao_kick_sim::io::write_atomic;
-use nao_kick_sim::motor::identify::simulate_delay_experiment;
 use nao_kick_sim::motor::model::Discretisation;
 use nao_kick_sim::motor::Recording;
 use nao_kick_sim::{Joint, WorldConfig};
@@ -77,15 +76,7 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
         Channel::Joints => {
             let rec = if a.demo {
                 eprintln!("demo: recording the paper's step experiment on the hung-up robot (30 ms dead time), 6 left-leg motors × 11 steps");
-                let joints = [
-                    Joint::LHipYawPitch,
-                    Joint::LHipRoll,
-                    Joint::LHipPitch,
-                    Joint::LKneePitch,
-                    Joint::LAnklePitch,
-                    Joint::LAnkleRoll,
-                ];
-                let rec = simulate_delay_experiment(cfg, &joints, 11, a.seed)?;
+                let rec = nao_kick_sim::gap::synth::demo_recording(cfg, a.seed)?;
                 write_atomic(&a.out.join("measured.csv"), rec.to_csv().as_bytes())?;
                 rec
             } else {

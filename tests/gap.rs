@@ -7,21 +7,12 @@ use nao_kick_sim::gap::bench::run_case;
 use nao_kick_sim::gap::joints::analyse;
 use nao_kick_sim::gap::model::ModelFile;
 use nao_kick_sim::gap::GapOptions;
-use nao_kick_sim::motor::identify::simulate_delay_experiment;
-use nao_kick_sim::{Joint, WorldConfig};
+use nao_kick_sim::WorldConfig;
 
 #[test]
 fn the_papers_story_names_a_dead_time_near_30_ms_that_the_model_lacked() {
     let cfg = WorldConfig::embedded();
-    let joints = [
-        Joint::LHipYawPitch,
-        Joint::LHipRoll,
-        Joint::LHipPitch,
-        Joint::LKneePitch,
-        Joint::LAnklePitch,
-        Joint::LAnkleRoll,
-    ];
-    let rec = simulate_delay_experiment(&cfg, &joints, 11, 1).unwrap();
+    let rec = nao_kick_sim::gap::synth::demo_recording(&cfg, 1).unwrap();
     let model = ModelFile::default_model().without_dead_time();
     let a = analyse(&rec, &model, &GapOptions::default()).unwrap();
     let f = &a.report.findings[0];

@@ -2,8 +2,7 @@
 //! tests and benchmark. The workflow only ever sees the CSV these produce; what was hidden is
 //! returned separately so that a test can score the workflow's answer.
 //!
-//! The robot is hung up (as on a stand) and 4–6 leg motors follow a seeded mix of steps, ramps
-//! and sine sweeps per trial. The base robot's servos are perturbed (kp, kd ± 25 % per joint) so
+//! The robot is hung up (as on a stand) and 4–6 leg motors step independently per trial. The base robot's servos are perturbed (kp, kd ± 25 % per joint) so
 //! that the workflow never sees the simulator's own base parameters.
 
 use super::fit::Effect;
@@ -45,24 +44,11 @@ pub struct Case {
     pub seconds: f64,
     /// Seed of the commands.
     pub seed: u64,
-    /// The command profile.
-    pub style: Style,
 }
 
-/// Command profiles.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Style {
-    /// Every joint steps independently: step sizes 0.02–0.4 rad (log-uniform, both directions),
-    /// holds of 0.2–0.5 s. Steps show dead time and rate limits, small reversing steps show
-    /// play and friction, the many levels show offsets and gains.
-    Steps,
-    /// Steps, ramps and sine sweeps, all joints at once.
-    Mixed,
-    /// Steps, ramps and sine periods, one joint at a time.
-    TakingTurns,
-}
-
-/// See [`Style::Steps`].
+/// The command profile: every joint steps independently — step sizes 0.02–0.4 rad
+/// (log-uniform, both directions), holds of 0.2–0.5 s. Steps show dead time and rate limits, small
+/// reversing steps show play and friction, the many levels show offsets and gains.
 pub fn step_commands(
     world: &World,
     joints: &[Joint],
@@ -113,160 +99,6 @@ fn amplitude_factor(j: Joint) -> f64 {
     }
 }
 
-/// Seeded command series for `joints` around the stand pose: per joint a mix of steps (hold
-/// 0.3–0.6 s), ramps (0.5–2 rad/s) and sine sweeps (0.7–2 Hz, 0.05–0.15 rad), within the joint
-/// limits less 0.05 rad. The first command is held for `settle` ticks before the returned series.
-pub fn commands(
-    world: &World,
-    joints: &[Joint],
-    seconds: f64,
-    rng: &mut ChaCha8Rng,
-) -> Vec<JointArray> {
-    let dt = world.config().physics.control_dt_s;
-    let n = (seconds / dt).round() as usize;
-    let stand = *world.stand_pose();
-    let mut out = vec![stand; n];
-    // the joints take turns: in each 0.4 s window one joint moves (a step, a ramp or one sine
-    // period) while the others hold, so that one motor's motion barely disturbs the others
-    let w = (0.4 / dt).round() as usize;
-    let mut q: Vec<f64> = joints
-        .iter()
-        .map(|j| {
-            let spec = world.description().spec(*j);
-            let c = stand[j.index()];
-            (c + amplitude_factor(*j) * rng.random_range(-0.3..0.3))
-                .clamp(spec.lower + 0.05, spec.upper - 0.05)
-        })
-        .collect();
-    for row in out.iter_mut() {
-        for (ji, j) in joints.iter().enumerate() {
-            row[j.index()] = q[ji];
-        }
-    }
-    let mut win = 0usize;
-    while win * w < n {
-        let ji = win % joints.len();
-        let j = joints[ji];
-        let spec = world.description().spec(j);
-        let (lo, hi) = (spec.lower + 0.05, spec.upper - 0.05);
-        let a = amplitude_factor(j);
-        let c = stand[j.index()];
-        let start = win * w;
-        let q0 = q[ji];
-        let mut t = (c + a * rng.random_range(-0.3..0.3)).clamp(lo, hi);
-        if (t - q0).abs() < 0.05 * a {
-            t = (q0 + (0.1 * a).copysign(c - q0 + 1e-9)).clamp(lo, hi);
-        }
-        let kind = rng.random_range(0..3);
-        let (v, f, amp) = (
-            rng.random_range(0.8..3.0) * a,
-            rng.random_range(2.5..5.0),
-            a * rng.random_range(0.04..0.1),
-        );
-        for k in start..n {
-            let tau = (k - start) as f64 * dt;
-            let val = match kind {
-                0 => t,
-                1 => {
-                    let s = (v * tau / (t - q0).abs().max(1e-9)).min(1.0);
-                    q0 + (t - q0) * s
-                }
-                _ => {
-                    if tau * f <= 1.0 {
-                        (q0 + amp * (std::f64::consts::TAU * f * tau).sin()).clamp(lo, hi)
-                    } else {
-                        q0
-                    }
-                }
-            };
-            out[k][j.index()] = val;
-        }
-        q[ji] = out[n - 1][j.index()];
-        win += 1;
-    }
-    out
-}
-
-/// The previous mixed profile, all joints moving at once (kept for comparison).
-pub fn commands_simultaneous(
-    world: &World,
-    joints: &[Joint],
-    seconds: f64,
-    rng: &mut ChaCha8Rng,
-) -> Vec<JointArray> {
-    let dt = world.config().physics.control_dt_s;
-    let n = (seconds / dt).round() as usize;
-    let stand = *world.stand_pose();
-    let mut out = vec![stand; n];
-    for &j in joints {
-        let spec = world.description().spec(j);
-        let (lo, hi) = (spec.lower + 0.05, spec.upper - 0.05);
-        let a = amplitude_factor(j);
-        let c = stand[j.index()];
-        let level = |rng: &mut ChaCha8Rng| (c + a * rng.random_range(-0.3..0.3)).clamp(lo, hi);
-        let mut q = level(rng);
-        let mut k = 0;
-        while k < n {
-            match rng.random_range(0..3) {
-                0 => {
-                    // step
-                    let mut t = level(rng);
-                    if (t - q).abs() < 0.05 {
-                        t = (q + 0.1f64.copysign(c - q + 1e-9)).clamp(lo, hi);
-                    }
-                    q = t;
-                    let hold = (rng.random_range(0.3..0.6) / dt) as usize;
-                    for _ in 0..hold {
-                        if k < n {
-                            out[k][j.index()] = q;
-                            k += 1;
-                        }
-                    }
-                }
-                1 => {
-                    // ramp to a new level, then hold
-                    let t = level(rng);
-                    let v: f64 = rng.random_range(0.5..2.0) * a;
-                    let steps = ((t - q).abs() / (v * dt)).ceil().max(1.0) as usize;
-                    let q0 = q;
-                    for s in 1..=steps {
-                        if k < n {
-                            out[k][j.index()] = q0 + (t - q0) * s as f64 / steps as f64;
-                            k += 1;
-                        }
-                    }
-                    q = t;
-                    let hold = (rng.random_range(0.2..0.4) / dt) as usize;
-                    for _ in 0..hold {
-                        if k < n {
-                            out[k][j.index()] = q;
-                            k += 1;
-                        }
-                    }
-                }
-                _ => {
-                    // sine sweep about the current level
-                    let f: f64 = rng.random_range(0.7..2.0);
-                    let amp = a * rng.random_range(0.05..0.15);
-                    let periods = rng.random_range(1..=2) as f64;
-                    let steps = (periods / f / dt).round() as usize;
-                    let q0 = q;
-                    for s in 1..=steps {
-                        if k < n {
-                            let t = s as f64 * dt;
-                            out[k][j.index()] =
-                                (q0 + amp * (std::f64::consts::TAU * f * t).sin()).clamp(lo, hi);
-                            k += 1;
-                        }
-                    }
-                    q = out[(k - 1).min(n - 1)][j.index()];
-                }
-            }
-        }
-    }
-    out
-}
-
 /// Records `case` from the simulated robot: per trial the robot is hung up, holds the trial's
 /// first command for 0.6 s, then follows the commands while every recorded joint's command and
 /// reading are logged at 100 Hz.
@@ -278,11 +110,7 @@ pub fn record(case: &Case) -> Result<Recording> {
     for id in 0..case.trials {
         world.reset(case.seed.wrapping_add(id as u64));
         world.set_suspended(true);
-        let mut cmds = match case.style {
-            Style::Steps => step_commands(&world, &case.joints, case.seconds, &mut rng),
-            Style::Mixed => commands_simultaneous(&world, &case.joints, case.seconds, &mut rng),
-            Style::TakingTurns => commands(&world, &case.joints, case.seconds, &mut rng),
-        };
+        let mut cmds = step_commands(&world, &case.joints, case.seconds, &mut rng);
         // the two HipYawPitch joints are one motor: both get the same command
         let (l, r) = (Joint::LHipYawPitch.index(), Joint::RHipYawPitch.index());
         for c in &mut cmds {
@@ -468,26 +296,21 @@ pub fn hidden_case(base: &WorldConfig, seed: u64, effects: usize, first: Effect)
         trials: 11,
         seconds: 3.0,
         seed,
-        style: Style::Steps,
     }
 }
 
-/// The paper's story: the robot with its 30 ms dead time, six motors of the left leg.
-pub fn demo_case(base: &WorldConfig, seed: u64) -> Case {
-    Case {
-        world: base.clone(),
-        joints: vec![
-            Joint::LHipYawPitch,
-            Joint::LHipRoll,
-            Joint::LHipPitch,
-            Joint::LKneePitch,
-            Joint::LAnklePitch,
-            Joint::LAnkleRoll,
-        ],
-        hidden: vec![],
-        trials: 11,
-        seconds: 3.0,
-        seed,
-        style: Style::Steps,
-    }
+/// The demo's motors: the six of the left leg.
+pub const DEMO_JOINTS: [Joint; 6] = [
+    Joint::LHipYawPitch,
+    Joint::LHipRoll,
+    Joint::LHipPitch,
+    Joint::LKneePitch,
+    Joint::LAnklePitch,
+    Joint::LAnkleRoll,
+];
+
+/// The paper's story: the paper's step experiment on the robot with its 30 ms dead time — each
+/// demo motor steps by 0.05–0.3 rad from rest, 11 times, recorded 0.15 s either side.
+pub fn demo_recording(base: &WorldConfig, seed: u64) -> Result<Recording> {
+    crate::motor::identify::simulate_delay_experiment(base, &DEMO_JOINTS, 11, seed)
 }
