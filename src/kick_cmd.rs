@@ -27,6 +27,10 @@ pub struct KickArgs {
     pub dmp: bool,
     pub context: KickContext,
     pub out: PathBuf,
+    /// The motor model the shadow estimator compares (the global `--model` file's motors).
+    pub motors: Option<
+        std::collections::BTreeMap<nao_kick_sim::Joint, nao_kick_sim::motor::model::MotorParams>,
+    >,
 }
 
 /// Parses `--ball-offset-mm X,Y` and `--speed` into a kick context (checked).
@@ -126,6 +130,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
         let settings = KickSettings {
             balance: !a.no_balance,
             compare_estimators: true,
+            compare_motors: a.motors.clone().unwrap_or_default(),
             ..Default::default()
         };
         let mut trace = String::new();

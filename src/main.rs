@@ -431,6 +431,10 @@ fn main() -> Result<()> {
                 no_balance,
                 dmp,
                 out,
+                motors: match &cli.model {
+                    Some(p) => Some(nao_kick_sim::gap::model::ModelFile::load(p)?.motor_params()),
+                    None => None,
+                },
             },
             &cfg,
         )?,
@@ -570,8 +574,12 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
     // whole kick evaluations (the imitated kick, ball to rest) on 1 and 2 threads
     // (the batch evaluator: one env per thread, built before the clock starts)
     let kick_rate = |threads: usize| -> Result<f64> {
-        let batch =
-            nao_kick_env::BatchEvaluator::new(nao_kick_env::KickEnvConfig::default(), threads)?;
+        // the kick episodes run on this bench's world (robot model, step, effects)
+        let env_cfg = nao_kick_env::KickEnvConfig {
+            world: cfg.clone(),
+            ..Default::default()
+        };
+        let batch = nao_kick_env::BatchEvaluator::new(env_cfg, threads)?;
         let xs = vec![vec![0.0; batch.action_dim()]; 24];
         let t0 = Instant::now();
         let r = batch.evaluate(&xs, 1)?;

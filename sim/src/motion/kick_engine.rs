@@ -81,6 +81,8 @@ pub struct KickSettings {
     /// against the contact ZMP and the simulated COM (`nao-kick kick` does; optimisation
     /// episodes leave it off: two extra forward-kinematics passes per cycle).
     pub compare_estimators: bool,
+    /// The motor model of the shadow motor-model estimator; configs/motors.toml when empty.
+    pub compare_motors: BTreeMap<Joint, MotorParams>,
 }
 
 impl Default for KickSettings {
@@ -98,6 +100,7 @@ impl Default for KickSettings {
             motors: BTreeMap::new(),
             estimator: ZmpEstimatorConfig::default(),
             compare_estimators: false,
+            compare_motors: BTreeMap::new(),
         }
     }
 }

@@ -106,7 +106,9 @@ pub fn run_kick(
     let q0 = world.sensors().joint_angles;
     // shadow estimators for the motor-model vs measured-angles comparison (they do not steer)
     let mut shadows = settings.compare_estimators.then(|| {
-        let motors = if settings.motors.is_empty() {
+        let motors = if !settings.compare_motors.is_empty() {
+            settings.compare_motors.clone()
+        } else if settings.motors.is_empty() {
             crate::motor::model::default_motor_params()
         } else {
             settings.motors.clone()
@@ -135,7 +137,11 @@ pub fn run_kick(
     let mut foot_speed = 0.0f64;
     let (mut sq, mut nsq) = (0.0, 0usize);
     if let Some(t) = trace.as_deref_mut() {
-        t.push_str("time_s,zmp_ref_x,zmp_ref_y,zmp_est_x,zmp_est_y,zmp_true_x,zmp_true_y,com_target_x,com_target_y,kick_foot_x,kick_foot_y,kick_foot_z,ball_x,ball_y,ball_z,torso_tilt_deg,single_support,kick_sole_x,kick_sole_y,kick_sole_z,torso_roll_deg,torso_pitch_deg,zmp_outside_m\n");
+        t.push_str("time_s,zmp_ref_x,zmp_ref_y,zmp_est_x,zmp_est_y,zmp_true_x,zmp_true_y,com_target_x,com_target_y,kick_foot_x,kick_foot_y,kick_foot_z,ball_x,ball_y,ball_z,torso_tilt_deg,single_support,kick_sole_x,kick_sole_y,kick_sole_z,torso_roll_deg,torso_pitch_deg,zmp_outside_m");
+        for j in crate::joints::Joint::ALL {
+            let _ = write!(t, ",{0}_cmd,{0}_meas", j.name());
+        }
+        t.push('\n');
     }
     let t_end = engine.duration() + max_roll_s;
     while world.time() < t_end {
@@ -284,6 +290,13 @@ pub fn run_kick(
                 world.torso_tilt().to_degrees(), single as u8, ks.x, ks.y, ks.z,
                 world.sensors().torso_rpy.x.to_degrees(), world.sensors().torso_rpy.y.to_degrees(), row_out
             );
+            // the command sent this cycle and the reading after it
+            t.pop();
+            let meas = world.sensors().joint_angles;
+            for j in crate::joints::Joint::ALL {
+                let _ = write!(t, ",{:.5},{:.5}", cmd[j.index()], meas[j.index()]);
+            }
+            t.push('\n');
         }
         if !kicking && world.ball_rest().is_some() {
             break;
