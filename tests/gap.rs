@@ -31,12 +31,12 @@ fn the_papers_story_names_a_dead_time_near_30_ms_that_the_model_lacked() {
 }
 
 #[test]
-fn hidden_dead_time_play_and_offset_are_named_on_their_joints_with_their_parameters() {
-    // the single-effect data sets among the benchmark's first six (0: a dead time, 2: gear play,
-    // 4: a sensor offset); the parameter tolerance is the 20 %
+fn hidden_dead_time_velocity_limit_and_offset_are_named_on_their_joints_with_their_parameters() {
+    // benchmark data sets 0 (a dead time), 1 (a one-sided velocity limit plus dry friction) and
+    // 4 (a sensor offset); the parameter tolerance is the 20 %
     let cfg = WorldConfig::embedded();
     let opts = GapOptions::default();
-    for idx in [0usize, 2, 4] {
+    for idx in [0usize, 1, 4] {
         let (_, sc) = run_case(&cfg, idx, false, 1, &opts).unwrap();
         assert!(
             sc.hit,
@@ -94,4 +94,41 @@ fn unchanged_turf_gives_no_ball_finding() {
     let rec = ball::record(&cfg, 10, 4).unwrap();
     let (r, _) = ball::analyse(&rec, &ModelFile::default_model(), &GapOptions::default()).unwrap();
     assert!(r.findings.is_empty(), "{:?}", r.findings);
+}
+
+#[test]
+fn gear_play_is_named_as_a_stick_band_and_the_evidence_names_the_look_alike() {
+    // benchmark data set 2: gear play on one joint. Play and dry friction leave the same stick band
+    // on a servo that does not overshoot, so the workflow may name either; it must name one of the
+    // two on the right joint, with the band's width (play = 2 × friction threshold) within 20 %,
+    // and say in the evidence that the other fits nearly as well when it does
+    let cfg = WorldConfig::embedded();
+    let c = nao_kick_sim::gap::bench::case(&cfg, 2, false, 1);
+    let rec = nao_kick_sim::gap::synth::record(&c).unwrap();
+    let a = analyse(&rec, &ModelFile::default_model(), &GapOptions::default()).unwrap();
+    let h = &c.hidden[0];
+    assert_eq!(h.effect.name(), "backlash");
+    let f = a
+        .report
+        .findings
+        .iter()
+        .find(|f| f.joints.iter().any(|j| j == h.joint.name()))
+        .expect("a finding on the joint with play");
+    let width = match f.effect.as_str() {
+        "backlash" => f.params["width_rad"],
+        "coulomb_friction" => 2.0 * f.params["threshold_rad"],
+        other => panic!("named {other}: {}", f.evidence),
+    };
+    let truth = h.params[0].1;
+    assert!(
+        (width - truth).abs() <= 0.2 * truth,
+        "band {width} vs play {truth}"
+    );
+    if f.effect == "coulomb_friction" {
+        assert!(
+            f.evidence.contains("backlash fits nearly as well"),
+            "{}",
+            f.evidence
+        );
+    }
 }

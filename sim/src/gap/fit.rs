@@ -7,6 +7,13 @@ use crate::motor::model::Discretisation;
 use nao_kick_optim::cmaes::{minimize, CmaOptions, Restarts};
 use serde::Serialize;
 
+/// The range of a servo's time constant the fits search, s: a lag faster than 4 ms or slower than
+/// 0.15 s is not a leg's position servo (the NAO's are ≈ 19 ms, the simulated ones 8–18 ms), and
+/// without the bound a fit can "explain" a constant offset by a degenerate lag.
+pub const T_RANGE: (f64, f64) = (4e-3, 0.15);
+/// The damping range, likewise.
+pub const D_RANGE: (f64, f64) = (0.05, 3.0);
+
 /// One trial's series of one joint: commands and readings per tick.
 #[derive(Clone, Debug)]
 pub struct Segment {
@@ -161,7 +168,7 @@ pub fn fit(
             for (i, f) in [1.0, 0.4, 0.15].into_iter().enumerate() {
                 let mut m = start.clone();
                 set_delay(&mut m, k as f64 * 0.01);
-                m.motor.t_s = (m.motor.t_s * f).clamp(1e-3, 1.0);
+                m.motor.t_s = (m.motor.t_s * f).clamp(T_RANGE.0, T_RANGE.1);
                 let (m, s) = fit_with(
                     &m,
                     disc,
@@ -192,7 +199,7 @@ pub fn fit(
         let mut best: Option<(JointModel, f64)> = None;
         for (i, f) in [1.0, 2.5, 0.4].into_iter().enumerate() {
             let mut m = start.clone();
-            m.motor.t_s = (m.motor.t_s * f).clamp(1e-3, 1.0);
+            m.motor.t_s = (m.motor.t_s * f).clamp(T_RANGE.0, T_RANGE.1);
             let r = fit_with(&m, disc, segs, spec, seed ^ ((i as u64 + 1) << 12), 400);
             if best.as_ref().is_none_or(|b| r.1 < b.1) {
                 best = Some(r);
@@ -333,8 +340,8 @@ fn fit_with(
             .map(|((z, x0), s)| x0 + s * z)
             .collect();
         let mut m = start.clone();
-        m.motor.t_s = x[0].exp().clamp(1e-3, 1.0);
-        m.motor.d = x[1].exp().clamp(0.05, 20.0);
+        m.motor.t_s = x[0].exp().clamp(T_RANGE.0, T_RANGE.1);
+        m.motor.d = x[1].exp().clamp(D_RANGE.0, D_RANGE.1);
         let mut i = 2;
         if asym {
             let (p, n) = (x[2].exp().clamp(0.05, 500.0), x[3].exp().clamp(0.05, 500.0));

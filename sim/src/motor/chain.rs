@@ -119,7 +119,10 @@ impl JointModel {
             } else if *tgt - ku > half_play {
                 *tgt = ku + half_play;
             }
-            let n = ((dt / disc.substep).round() as usize).max(1);
+            // explicit substeps stay accurate only while h ≪ T/D: a fast, heavily damped lag
+            // gets finer ones (else the scheme stalls and the "model" keeps its start offset)
+            let h_max = disc.substep.min(p.t_s / (4.0 * p.d.max(1.0)));
+            let n = ((dt / h_max).ceil() as usize).max(1);
             let h = dt / n as f64;
             for _ in 0..n {
                 let drive = *tgt - *y;
