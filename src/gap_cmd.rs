@@ -80,10 +80,8 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
                 write_atomic(&a.out.join("measured.csv"), rec.to_csv().as_bytes())?;
                 rec
             } else {
-                let p = a.measured.as_ref().expect("clap requires it");
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading {}", p.display()))?;
-                Recording::parse(&text, &p.display().to_string())?
+                let (text, name) = read_measured(&a)?;
+                Recording::parse(&text, &name)?
             };
             let t = std::time::Instant::now();
             let an = analyse(&rec, &model_in, &opts)?;
@@ -103,10 +101,8 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
                 write_atomic(&a.out.join("measured.csv"), rec.to_csv().as_bytes())?;
                 rec
             } else {
-                let p = a.measured.as_ref().expect("clap requires it");
-                let text = std::fs::read_to_string(p)
-                    .with_context(|| format!("reading {}", p.display()))?;
-                BallRecording::parse(&text, &p.display().to_string())?
+                let (text, name) = read_measured(&a)?;
+                BallRecording::parse(&text, &name)?
             };
             let (report, out_model) = ball::analyse(&rec, &model_in, &opts)?;
             write_report(&a.out, &report, &out_model)?;
@@ -126,6 +122,13 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The `--measured` file's text and name.
+fn read_measured(a: &GapArgs) -> Result<(String, String)> {
+    let p = a.measured.as_ref().context("--measured FILE is needed")?;
+    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    Ok((text, p.display().to_string()))
 }
 
 fn print_summary(r: &Report, out: &Path) {
@@ -491,7 +494,8 @@ fn benchmark(cfg: &WorldConfig, n: usize, opts: &GapOptions, out: &Path) -> Resu
         let free = k >= n;
         let idx = if free { k - n } else { k };
         let (_, sc) = bench::run_case(cfg, idx, free, opts.seed, opts)?;
-        if sc.hit == !free || (free && sc.found.is_empty()) {
+        // (for an effect-free set, "hit" means nothing was named)
+        if sc.hit {
             hits += 1;
         }
         bar.set_message(format!("{hits}/{} as expected", k + 1));

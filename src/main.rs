@@ -346,8 +346,11 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     let mut cfg = load_world_config(&cli.world)?;
-    if let Some(p) = &cli.model {
-        let m = nao_kick_sim::gap::model::ModelFile::load(p)?;
+    let model_file = match &cli.model {
+        Some(p) => Some(nao_kick_sim::gap::model::ModelFile::load(p)?),
+        None => None,
+    };
+    if let Some(m) = &model_file {
         cfg = m.apply_to_world(&cfg);
     }
     match cli.robot.as_deref() {
@@ -431,10 +434,7 @@ fn main() -> Result<()> {
                 no_balance,
                 dmp,
                 out,
-                motors: match &cli.model {
-                    Some(p) => Some(nao_kick_sim::gap::model::ModelFile::load(p)?.motor_params()),
-                    None => None,
-                },
+                motors: model_file.as_ref().map(|m| m.motor_params()),
             },
             &cfg,
         )?,

@@ -95,6 +95,8 @@ pub struct World {
     slip: JointArray,
     /// … and where a sticking joint is held.
     stick_at: JointArray,
+    /// Whether any joint has friction through the servo (read once, not per step).
+    has_stiction: bool,
     stand: JointArray,
     targets: JointArray,
     commands: JointArray,
@@ -233,6 +235,7 @@ impl World {
             stand[j.index()] = cfg.stand_angle(j);
         }
         stand[Joint::RHipYawPitch.index()] = stand[Joint::LHipYawPitch.index()];
+        let has_stiction = actuators.iter().any(|a| a.stiction_rad > 0.0);
         let mut world = World {
             cfg: cfg.clone(),
             desc,
@@ -248,6 +251,7 @@ impl World {
             actuators,
             slip: [0.0; NUM_JOINTS],
             stick_at: stand,
+            has_stiction,
             stand,
             targets: stand,
             commands: stand,
@@ -498,8 +502,7 @@ impl World {
 
     fn physics_step(&mut self) -> Result<()> {
         let dt = self.cfg.physics.dt_s;
-        let stiction = self.actuators.iter().any(|a| a.stiction_rad > 0.0);
-        let (q_now, v_now) = if stiction {
+        let (q_now, v_now) = if self.has_stiction {
             (self.true_joint_angles(), self.joint_velocities())
         } else {
             ([0.0; NUM_JOINTS], [0.0; NUM_JOINTS])

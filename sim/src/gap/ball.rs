@@ -243,18 +243,29 @@ fn minimise_1d(f: impl Fn(f64) -> f64, lo: f64, hi: f64) -> f64 {
     let n = 80;
     let h = (hi - lo) / n as f64;
     let best = (0..=n)
-        .map(|i| lo + i as f64 * h)
-        .min_by(|a, b| f(*a).total_cmp(&f(*b)))
-        .unwrap_or(lo);
+        .map(|i| {
+            let x = lo + i as f64 * h;
+            (x, f(x))
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map_or(lo, |p| p.0);
     let (mut a, mut b) = ((best - h).max(lo), (best + h).min(hi));
     let gr = 0.5 * (5f64.sqrt() - 1.0);
+    let (mut c, mut d) = (b - gr * (b - a), a + gr * (b - a));
+    let (mut fc, mut fd) = (f(c), f(d));
     for _ in 0..60 {
-        let c = b - gr * (b - a);
-        let d = a + gr * (b - a);
-        if f(c) < f(d) {
+        if fc < fd {
             b = d;
+            d = c;
+            fd = fc;
+            c = b - gr * (b - a);
+            fc = f(c);
         } else {
             a = c;
+            c = d;
+            fc = fd;
+            d = a + gr * (b - a);
+            fd = f(d);
         }
     }
     0.5 * (a + b)

@@ -113,12 +113,12 @@ pub struct GapOptions {
     pub bic_threshold: f64,
     /// … and shrink the joint's held-out RMSE to at most this fraction.
     pub heldout_ratio: f64,
-    /// … and by at least this much, degrees (metres for the ball): smaller gaps are below what
+    /// … and by at least this much, degrees: smaller gaps are below what
     /// the workflow names (the encoder's step is 0.1°; unmodelled load sag and joint coupling of a
     /// hung-up leg are of that order).
     pub min_gain: f64,
     /// A joint whose calibrated held-out RMSE is below this (degrees) is at the noise floor and
-    /// not searched; for the ball, metres.
+    /// not searched. (The ball channel uses a fixed 2 mm for both margins.)
     pub floor: f64,
 }
 

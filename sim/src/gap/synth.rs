@@ -7,7 +7,9 @@
 
 use super::fit::Effect;
 use crate::config::WorldConfig;
-use crate::effects::{Backlash, CoulombFriction, Delay, Gain, SensorOffset, VelocityLimit};
+use crate::effects::{
+    Backlash, CoulombFriction, Delay, EffectSet, Gain, SensorOffset, VelocityLimit,
+};
 use crate::error::Result;
 use crate::joints::{Joint, JointArray};
 use crate::motor::data::{Recording, Series, Trial};
@@ -148,72 +150,67 @@ pub fn record(case: &Case) -> Result<Recording> {
 
 /// Switches `h` on in a world config (on top of the joint's own effects).
 pub fn apply(cfg: &mut WorldConfig, h: &HiddenEffect) {
-    let mut e = cfg
-        .actuator
-        .joints
-        .get(h.joint.name())
-        .cloned()
-        .unwrap_or_default();
     let p = |k: &str| h.params.iter().find(|x| x.0 == k).map_or(0.0, |x| x.1);
+    let mut only = EffectSet::default();
     match h.effect {
         Effect::Delay => {
-            e.delay = Some(Delay {
+            only.delay = Some(Delay {
                 enabled: true,
                 delay_s: p("delay_s"),
                 sensor_s: 0.0,
             })
         }
         Effect::VelocityLimit => {
-            e.velocity_limit = Some(VelocityLimit {
+            only.velocity_limit = Some(VelocityLimit {
                 enabled: true,
                 v_pos_rad_s: p("v_pos_rad_s"),
                 v_neg_rad_s: p("v_neg_rad_s"),
             })
         }
         Effect::Backlash => {
-            e.backlash = Some(Backlash {
+            only.backlash = Some(Backlash {
                 enabled: true,
                 width_rad: p("width_rad"),
             })
         }
         Effect::CoulombFriction => {
-            e.coulomb_friction = Some(CoulombFriction {
+            only.coulomb_friction = Some(CoulombFriction {
                 enabled: true,
                 torque_nm: 0.0,
                 threshold_rad: Some(p("threshold_rad")),
             })
         }
         Effect::SensorOffset => {
-            e.sensor_offset = Some(SensorOffset {
+            only.sensor_offset = Some(SensorOffset {
                 enabled: true,
                 offset_rad: p("offset_rad"),
             })
         }
         Effect::Gain => {
-            e.gain = Some(Gain {
+            only.gain = Some(Gain {
                 enabled: true,
                 k: p("k"),
             })
         }
     }
-    // the two HipYawPitch joints are one motor: an effect of it acts on both
-    if matches!(h.joint, Joint::LHipYawPitch | Joint::RHipYawPitch) {
-        let mut r = cfg
+    let mut joints = vec![h.joint];
+    // the two HipYawPitch joints are one motor: an effect of it (not of its sensor) acts on both
+    if matches!(h.joint, Joint::LHipYawPitch | Joint::RHipYawPitch)
+        && h.effect != Effect::SensorOffset
+    {
+        joints.push(h.joint.mirror());
+    }
+    for j in joints {
+        let entry = cfg
             .actuator
             .joints
-            .get(h.joint.mirror().name())
+            .get(j.name())
             .cloned()
             .unwrap_or_default();
-        r.delay = e.delay.clone().or(r.delay);
-        r.velocity_limit = e.velocity_limit.clone().or(r.velocity_limit);
-        r.backlash = e.backlash.clone().or(r.backlash);
-        r.coulomb_friction = e.coulomb_friction.clone().or(r.coulomb_friction);
-        r.gain = e.gain.clone().or(r.gain);
         cfg.actuator
             .joints
-            .insert(h.joint.mirror().name().to_string(), r);
+            .insert(j.name().to_string(), entry.merged_with(&only));
     }
-    cfg.actuator.joints.insert(h.joint.name().to_string(), e);
 }
 
 /// A seeded hidden effect of kind `effect` on `joint` of robot `cfg`: dead time 40–60 ms (the

@@ -283,7 +283,7 @@ pub fn run_kick(
             let ct = engine.last_com_target;
             let kf = engine.last_kick_foot;
             let ks = world.sole_poses()[ki].translation.vector;
-            let _ = writeln!(
+            let _ = write!(
                 t,
                 "{:.2},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.4},{:.3},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.5}",
                 world.time(), r.x, r.y, est.x, est.y, true_zmp.x, true_zmp.y, ct.x, ct.y, kf.x, kf.y, kf.z, b.x, b.y, b.z,
@@ -291,7 +291,6 @@ pub fn run_kick(
                 world.sensors().torso_rpy.x.to_degrees(), world.sensors().torso_rpy.y.to_degrees(), row_out
             );
             // the command sent this cycle and the reading after it
-            t.pop();
             let meas = world.sensors().joint_angles;
             for j in crate::joints::Joint::ALL {
                 let _ = write!(t, ",{:.5},{:.5}", cmd[j.index()], meas[j.index()]);
