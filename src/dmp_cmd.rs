@@ -4,7 +4,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use nao_kick_sim::io::write_atomic;
 use nao_kick_sim::motion::demo_io::read_demo_csv;
-use nao_kick_sim::motion::{Dmp, DmpSettings, Integrator};
+use nao_kick_sim::motion::{DerivativeSource, Dmp, DmpSettings, Integrator};
 use plotters::prelude::*;
 use serde_json::json;
 use std::fmt::Write as _;
@@ -44,6 +44,10 @@ pub struct ImitateArgs {
     /// Ridge coefficient; without it, per-basis locally weighted regression.
     #[arg(long)]
     ridge: Option<f64>,
+    /// Which derivative columns of the demo to use: given, from-velocity (accelerations by
+    /// differences of the given velocities) or from-position (both by differences).
+    #[arg(long, default_value = "given")]
+    derivatives: String,
     /// Goal velocity for the rollout, VX,VY,VZ (demo units).
     #[arg(long, value_delimiter = ',', num_args = 1)]
     goal_velocity: Option<Vec<f64>>,
@@ -71,7 +75,8 @@ pub fn run(cmd: DmpCommand) -> Result<()> {
 }
 
 fn imitate(a: ImitateArgs) -> Result<()> {
-    let demo = read_demo_csv(&a.demo)?;
+    let source: DerivativeSource = a.derivatives.parse().context("--derivatives")?;
+    let demo = read_demo_csv(&a.demo)?.with_derivatives(source);
     let settings = DmpSettings {
         n_weights: a.weights,
         overlap: a.overlap,

@@ -3,7 +3,7 @@
 
 use nao_kick_sim::motion::bezier::{BezierKick, Continuity};
 use nao_kick_sim::motion::demo_io::{parse_demo_csv, read_demo_csv};
-use nao_kick_sim::motion::{Demonstration, Dmp, DmpSettings, Integrator};
+use nao_kick_sim::motion::{DerivativeSource, Demonstration, Dmp, DmpSettings, Integrator};
 use std::path::PathBuf;
 
 fn kicks() -> PathBuf {
@@ -42,32 +42,37 @@ fn imitating_the_2015_demo_with_bhuman_settings_reproduces_it() {
     assert!(d <= 5.0, "end {end:?} is {d:.2} mm from (46.2, 0, 37.0)");
 }
 
-/// The final x velocity is the demonstrated one with the refined integrator and the ridge fit
-/// (locally weighted regression leaves it 3.1 % short: 1931 mm/s). The final z velocity is not
-/// −297 mm/s: the demo's accelerations drop from 17.6 m/s² to exactly 0 in its last 10 ms, so its
-/// printed final velocities are not those its own positions imply; the reproduction ends at the
-/// velocity the last two positions give (−409 mm/s), which is what is checked for z.
+/// With the refined integrator and the ridge fit, the final velocity is the demonstrated one
+/// when the accelerations are taken from the demo's velocity column. The demo's own acceleration
+/// column ends with an exact 0 (the moving target's end condition) while its velocity column still
+/// rises by 200 mm/s in z over the last 10 ms (20 m/s²); imitating that acceleration column ends
+/// at ≈ −420 mm/s, the accelerations of the velocity column end at the printed −297 mm/s.
 #[test]
 fn with_a_refined_integrator_the_final_velocity_is_the_demonstrated_one() {
-    let demo = judy();
     let settings = DmpSettings {
         integrator: Integrator::Rk4,
         substeps: 20,
         ridge: Some(1e-6),
         ..DmpSettings::bhuman_2015()
     };
+    let demo = judy().with_derivatives(DerivativeSource::FromVelocity);
     let dmp = Dmp::imitate(&demo, &settings).unwrap();
-    let (_, _, v) = rollout(&dmp);
-    // issue bound: 3 % of 1993 mm/s
+    let (cols, end, v) = rollout(&dmp);
+    // issue bound: 3 % of the demonstrated (1993, −297) mm/s
     assert!((v[0] - 1993.0).abs() <= 0.03 * 1993.0, "vx {}", v[0]);
-    let n = demo.t.len();
-    let implied = (demo.y[n - 1][2] - demo.y[n - 2][2]) / (demo.t[n - 1] - demo.t[n - 2]);
-    // within 5 % of what the positions imply (−409 mm/s)
-    assert!(
-        (v[2] - implied).abs() <= 0.05 * implied.abs(),
-        "vz {} vs {implied}",
-        v[2]
-    );
+    assert!((v[2] + 297.0).abs() <= 0.03 * 297.0, "vz {}", v[2]);
+    // and the fit still reproduces the path (issue bounds: 2.5 mm RMS, 5 mm at the end)
+    let x: Vec<f64> = demo.y.iter().map(|r| r[0]).collect();
+    let z: Vec<f64> = demo.y.iter().map(|r| r[2]).collect();
+    let (rx, rz) = (rms(&cols[0], &x), rms(&cols[2], &z));
+    assert!(rx <= 2.5 && rz <= 2.5, "RMS x {rx:.2} mm, z {rz:.2} mm");
+    let d = ((end[0] - 46.2).powi(2) + end[1].powi(2) + (end[2] - 37.0).powi(2)).sqrt();
+    assert!(d <= 5.0, "end {end:?} is {d:.2} mm from (46.2, 0, 37.0)");
+
+    // the acceleration column as given ends well short of −297 in z: the disagreement above
+    let dmp = Dmp::imitate(&judy(), &settings).unwrap();
+    let (_, _, v) = rollout(&dmp);
+    assert!(v[2] < -380.0, "vz with the given accelerations {}", v[2]);
 }
 
 fn paper_dmp() -> Dmp {

@@ -221,7 +221,49 @@ fn gradient(t: &[f64], y: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// Which of a demonstration's derivative columns an imitation uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DerivativeSource {
+    /// Velocities and accelerations as given (differences only for what is missing).
+    #[default]
+    Given,
+    /// Velocities as given; accelerations by differences of the velocities. For demonstrations
+    /// whose acceleration column disagrees with their velocity column (a last acceleration
+    /// forced to 0 while the velocity still changes).
+    FromVelocity,
+    /// Both by differences of the positions.
+    FromPosition,
+}
+
+impl std::str::FromStr for DerivativeSource {
+    type Err = SimError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "given" => Ok(Self::Given),
+            "from-velocity" => Ok(Self::FromVelocity),
+            "from-position" => Ok(Self::FromPosition),
+            other => Err(SimError::InvalidInput(format!(
+                "derivative source must be given, from-velocity or from-position, got `{other}`"
+            ))),
+        }
+    }
+}
+
 impl Demonstration {
+    /// The same demonstration with only the derivative columns `source` keeps.
+    pub fn with_derivatives(mut self, source: DerivativeSource) -> Self {
+        match source {
+            DerivativeSource::Given => {}
+            DerivativeSource::FromVelocity => self.ydd = None,
+            DerivativeSource::FromPosition => {
+                self.yd = None;
+                self.ydd = None;
+            }
+        }
+        self
+    }
+
     /// Number of dimensions.
     pub fn dims(&self) -> usize {
         self.y.first().map_or(0, Vec::len)
