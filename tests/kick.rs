@@ -206,3 +206,73 @@ fn the_dmp_imitation_of_the_kick_stays_up_and_hits_the_ball_on_either_leg() {
         }
     }
 }
+
+/// The largest |value| of one trace column.
+fn trace_max_abs(trace: &str, column: &str) -> f64 {
+    let mut lines = trace.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let k = header.iter().position(|h| *h == column).unwrap();
+    lines
+        .map(|l| l.split(',').nth(k).unwrap().parse::<f64>().unwrap().abs())
+        .fold(0.0, f64::max)
+}
+
+/// `ball.robot_friction` is the friction of the foot on the ball. A frictionless foot pushes
+/// along the contact normal, through the ball's centre, and the turf's contact point lies below
+/// the centre: neither can spin the ball about the vertical. With the combined coefficients
+/// (the default) the sweeping foot does. Tolerance: 0.05 rad/s against the several rad/s seen.
+#[test]
+fn the_foot_ball_friction_setting_decides_whether_the_foot_spins_the_ball() {
+    let kick = forward_kick();
+    for (friction, spins) in [(Some(0.0), false), (None, true)] {
+        let mut cfg = WorldConfig::embedded();
+        cfg.ball.robot_friction = friction;
+        let mut w = World::new(&cfg).unwrap();
+        let kin = Kinematics::new(w.description()).unwrap();
+        w.reset(0);
+        let mut trace = String::new();
+        let o = run_kick(
+            &mut w,
+            &kin,
+            &kick,
+            Side::Right,
+            KickSettings::default(),
+            3.0,
+            Some(&mut trace),
+        )
+        .unwrap();
+        assert!(o.hit && o.fell.is_none(), "{friction:?}: {o:?}");
+        let wz = trace_max_abs(&trace, "ball_wz");
+        assert_eq!(wz > 0.05, spins, "{friction:?}: max |ω_z| {wz} rad/s");
+    }
+}
+
+/// With `physics.strike_dt_s` the world takes the finer step only for the cycles around the
+/// strike (a fast sole near the ball, or the ball on the robot), and its clock stays on the
+/// 10 ms control grid.
+#[test]
+fn a_strike_step_refines_only_the_strike_and_keeps_the_control_clock() {
+    let mut cfg = WorldConfig::embedded();
+    cfg.physics.strike_dt_s = Some(0.0005);
+    let mut w = World::new(&cfg).unwrap();
+    let kin = Kinematics::new(w.description()).unwrap();
+    w.reset(0);
+    let o = run_kick(
+        &mut w,
+        &kin,
+        &forward_kick(),
+        Side::Right,
+        KickSettings::default(),
+        3.0,
+        None,
+    )
+    .unwrap();
+    assert!(o.hit && o.fell.is_none(), "{o:?}");
+    let (fine, all) = (w.fine_physics_steps(), w.physics_steps());
+    let cycles = w.time() / 0.01;
+    // fine cycles take 20 steps, coarse ones 2: a handful of strike cycles among ~400
+    let fine_cycles = fine / 20;
+    assert!(fine_cycles >= 3 && (fine_cycles as f64) < 0.25 * cycles, "{fine} fine of {all} steps");
+    assert_eq!(all - fine, 2 * (cycles.round() as u64 - fine_cycles));
+    assert!((cycles - cycles.round()).abs() < 1e-9, "time {} s", w.time());
+}

@@ -34,6 +34,25 @@ pub struct PhysicsConfig {
     pub armature_kg_m2: f64,
     /// Rapier's `num_internal_stabilization_iterations` (0 stops the feet creeping).
     pub stabilization_iterations: usize,
+    /// A finer physics step for the strike: taken for whole control cycles while a sole moves
+    /// faster than `strike_sole_speed_m_s` within `strike_distance_m` of the ball, or while the
+    /// ball touches the robot. Absent: `dt_s` throughout.
+    #[serde(default)]
+    pub strike_dt_s: Option<f64>,
+    /// Sole speed that counts as striking, m/s.
+    #[serde(default = "default_strike_speed")]
+    pub strike_sole_speed_m_s: f64,
+    /// Distance from a sole's origin to the ball centre within which a fast sole strikes, m.
+    #[serde(default = "default_strike_distance")]
+    pub strike_distance_m: f64,
+}
+
+fn default_strike_speed() -> f64 {
+    0.3
+}
+
+fn default_strike_distance() -> f64 {
+    0.3
 }
 
 /// Which kinematic model to build.
@@ -128,6 +147,10 @@ pub struct BallConfig {
     pub friction: f64,
     /// Restitution of the ball surface.
     pub restitution: f64,
+    /// Friction of the ball's contacts with the robot (foot on ball); absent = the combination
+    /// of the ball's and the robot part's coefficients.
+    #[serde(default)]
+    pub robot_friction: Option<f64>,
     /// Gap between the right sole's toe edge and the ball at the start, m.
     pub gap_to_toe_m: f64,
     /// Lateral offset of the ball from the right sole's centre line, m (+ is left).
@@ -331,6 +354,21 @@ impl WorldConfig {
                 ),
             ));
         }
+        if let Some(fine) = p.strike_dt_s {
+            positive("physics.strike_dt_s", fine)?;
+            let r = p.control_dt_s / fine;
+            if (r - r.round()).abs() > 1e-9 || fine > p.dt_s {
+                return Err(bad(
+                    "physics.strike_dt_s",
+                    format!(
+                        "{fine} s must be at most dt_s ({} s) and divide the control cycle {} s",
+                        p.dt_s, p.control_dt_s
+                    ),
+                ));
+            }
+            nonneg("physics.strike_sole_speed_m_s", p.strike_sole_speed_m_s)?;
+            nonneg("physics.strike_distance_m", p.strike_distance_m)?;
+        }
         if p.substeps == 0 || p.substeps > 64 {
             return Err(bad(
                 "physics.substeps",
@@ -394,6 +432,9 @@ impl WorldConfig {
         positive("ball.mass_kg", b.mass_kg)?;
         nonneg("ball.friction", b.friction)?;
         nonneg("ball.restitution", b.restitution)?;
+        if let Some(f) = b.robot_friction {
+            nonneg("ball.robot_friction", f)?;
+        }
         nonneg("ball.gap_to_toe_m", b.gap_to_toe_m)?;
         if !b.lateral_offset_m.is_finite() {
             return Err(bad("ball.lateral_offset_m", "must be finite".into()));
@@ -418,6 +459,35 @@ mod tests {
         let cfg = WorldConfig::embedded();
         assert_eq!(cfg.steps_per_cycle(), 2);
         assert!(cfg.urdf_text().is_ok());
+    }
+
+    #[test]
+    fn a_strike_step_that_does_not_divide_the_cycle_or_a_negative_foot_friction_is_named() {
+        for (from, to, field) in [
+            (
+                "[physics]",
+                "[physics]\nstrike_dt_s = 0.003",
+                "physics.strike_dt_s",
+            ),
+            (
+                "[physics]",
+                "[physics]\nstrike_dt_s = 0.01",
+                "physics.strike_dt_s",
+            ),
+            (
+                "[ball]",
+                "[ball]\nrobot_friction = -0.2",
+                "ball.robot_friction",
+            ),
+        ] {
+            let text = DEFAULT_WORLD_TOML.replacen(from, to, 1);
+            let err = WorldConfig::from_toml_str(&text, ConfigSource::default())
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(field), "{to}: {err}");
+        }
+        let text = DEFAULT_WORLD_TOML.replacen("[physics]", "[physics]\nstrike_dt_s = 0.0005", 1);
+        assert!(WorldConfig::from_toml_str(&text, ConfigSource::default()).is_ok());
     }
 
     #[test]

@@ -275,6 +275,8 @@ impl EffectSet {
 pub struct JointActuator {
     gain: f64,
     delay_steps: usize,
+    /// The same delay on the µs clock the world keeps (`delay_steps` physics steps of `dt`).
+    delay_us: u64,
     sensor_cycles: usize,
     v_pos: f64,
     v_neg: f64,
@@ -319,6 +321,7 @@ impl JointActuator {
                 .filter(|g| g.enabled)
                 .map_or(1.0, |g| g.k),
             delay_steps: (transport / dt).round() as usize,
+            delay_us: (transport / dt).round() as u64 * (dt * 1e6).round() as u64,
             sensor_cycles,
             v_pos,
             v_neg,
@@ -377,16 +380,18 @@ impl JointActuator {
         self.delay_steps
     }
 
-    /// A command sent at physics step `step`: it reaches the servo `delay_steps` later.
-    pub fn command(&mut self, step: u64, u: f64) {
-        let release = step + self.delay_steps as u64;
+    /// A command sent at time `now_us` (µs since reset): it reaches the servo `delay_steps`
+    /// physics steps of the configured step later. Time, not step count, so that the world may
+    /// take finer steps for a while.
+    pub fn command(&mut self, now_us: u64, u: f64) {
+        let release = now_us + self.delay_us;
         self.pending.push_back((release, self.gain * u));
     }
 
-    /// Advances the path to physics step `step` and returns the servo target.
-    pub fn servo_target(&mut self, step: u64, dt: f64) -> f64 {
+    /// Advances the path to time `now_us` over a step of `dt` and returns the servo target.
+    pub fn servo_target(&mut self, now_us: u64, dt: f64) -> f64 {
         while let Some(&(release, u)) = self.pending.front() {
-            if release > step {
+            if release > now_us {
                 break;
             }
             self.delayed = u;
@@ -457,9 +462,15 @@ mod tests {
         assert_eq!(a.delay_steps(), 4);
         a.command(0, 1.0);
         for s in 0..4 {
-            assert_eq!(a.servo_target(s, 0.005), 0.0, "step {s}");
+            assert_eq!(a.servo_target(s * 5000, 0.005), 0.0, "step {s}");
         }
-        assert_eq!(a.servo_target(4, 0.005), 1.0);
+        assert_eq!(a.servo_target(4 * 5000, 0.005), 1.0);
+        // finer steps in between release it at the same time, 20 ms after the command
+        a.command(20_000, 2.0);
+        for s in 0..40 {
+            assert_eq!(a.servo_target(20_000 + s * 500, 0.0005), 1.0, "fine step {s}");
+        }
+        assert_eq!(a.servo_target(40_000, 0.0005), 2.0);
     }
 
     #[test]

@@ -77,6 +77,27 @@ impl std::fmt::Display for Fall {
     }
 }
 
+/// Sets the friction of the ball's contacts with the robot (`ball.robot_friction`): the NAO's
+/// plastic foot on the ball's shell, apart from the ball on the turf.
+#[derive(Clone, Copy)]
+struct BallContactHook {
+    ball: ColliderHandle,
+    ground: ColliderHandle,
+    robot_friction: Real,
+}
+
+impl PhysicsHooks for BallContactHook {
+    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
+        let (a, b) = (context.collider1, context.collider2);
+        let other = if a == self.ball { b } else { a };
+        if (a == self.ball || b == self.ball) && other != self.ground {
+            if let Some(m) = context.rigid_mut() {
+                *m.friction = self.robot_friction;
+            }
+        }
+    }
+}
+
 /// The world.
 pub struct World {
     cfg: WorldConfig,
@@ -89,6 +110,7 @@ pub struct World {
     robot: RobotHandles,
     ground: ColliderHandle,
     ball: RigidBodyHandle,
+    ball_hook: BallContactHook,
     ball_start: Vector3<f64>,
     actuators: Vec<JointActuator>,
     /// Friction through the servo: the direction a joint slips in (0 = sticking) …
@@ -104,6 +126,12 @@ pub struct World {
     servo_scale: JointArray,
     suspended: bool,
     step_index: u64,
+    /// Of those, steps taken at `physics.strike_dt_s`.
+    fine_steps: u64,
+    /// Time since the reset, µs (the actuators' clock).
+    clock_us: u64,
+    /// The step of the current control cycle, s.
+    step_dt: f64,
     rng: ChaCha8Rng,
     sensors: Sensors,
     prev_origin_vel: Vector3<f64>,
@@ -196,11 +224,16 @@ impl World {
                 .can_sleep(false),
         );
         sets.bodies[ball].set_allow_fast_rotation(true);
-        sets.colliders.insert_with_parent(
+        let ball_collider = sets.colliders.insert_with_parent(
             ColliderBuilder::ball(r as Real)
                 .density(0.0)
                 .friction(cfg.ball.friction as Real)
                 .restitution(cfg.ball.restitution as Real)
+                .active_hooks(if cfg.ball.robot_friction.is_some() {
+                    ActiveHooks::MODIFY_SOLVER_CONTACTS
+                } else {
+                    ActiveHooks::empty()
+                })
                 .collision_groups(InteractionGroups::new(
                     GROUP_BALL,
                     GROUP_ROBOT | GROUP_GROUND,
@@ -247,6 +280,11 @@ impl World {
             robot,
             ground,
             ball,
+            ball_hook: BallContactHook {
+                ball: ball_collider,
+                ground,
+                robot_friction: cfg.ball.robot_friction.unwrap_or(0.0) as Real,
+            },
             ball_start,
             actuators,
             slip: [0.0; NUM_JOINTS],
@@ -259,6 +297,9 @@ impl World {
             servo_scale: [1.0; NUM_JOINTS],
             suspended: false,
             step_index: 0,
+            fine_steps: 0,
+            clock_us: 0,
+            step_dt: cfg.physics.dt_s,
             rng: ChaCha8Rng::seed_from_u64(0),
             sensors: Sensors::default(),
             prev_origin_vel: Vector3::zeros(),
@@ -300,6 +341,10 @@ impl World {
         self.servos_on = true;
         self.suspended = false;
         self.step_index = 0;
+        self.fine_steps = 0;
+        self.clock_us = 0;
+        self.step_dt = self.cfg.physics.dt_s;
+        self.params.dt = self.step_dt as Real;
         self.prev_origin_vel = Vector3::zeros();
         self.ball_still_s = 0.0;
         self.ball_rest = None;
@@ -414,7 +459,48 @@ impl World {
 
     /// Simulated time, s.
     pub fn time(&self) -> f64 {
-        self.step_index as f64 * self.cfg.physics.dt_s
+        let p = &self.cfg.physics;
+        let coarse = (self.step_index - self.fine_steps) as f64 * p.dt_s;
+        match p.strike_dt_s {
+            Some(fine) if self.fine_steps > 0 => coarse + self.fine_steps as f64 * fine,
+            _ => coarse,
+        }
+    }
+
+    /// Physics steps taken at the strike's finer step since the last reset.
+    pub fn fine_physics_steps(&self) -> u64 {
+        self.fine_steps
+    }
+
+    /// Whether the coming control cycle is a strike (`physics.strike_dt_s`): a sole faster than
+    /// the strike speed near the ball, or the ball touching the robot.
+    fn striking(&self) -> bool {
+        let p = &self.cfg.physics;
+        if p.strike_dt_s.is_none() {
+            return false;
+        }
+        let ball = self.ball_position();
+        let near_fast = (0..2).any(|i| {
+            let body = &self.sets.bodies[self.robot.feet[i]];
+            let pose = self.sole_poses()[i];
+            let at = pose.translation.vector;
+            let v = body.velocity_at_point(Vector::new(at.x as Real, at.y as Real, at.z as Real));
+            (at - ball).norm() <= p.strike_distance_m
+                && v3(v).norm() >= p.strike_sole_speed_m_s
+        });
+        near_fast
+            || self
+                .sets
+                .narrow_phase
+                .contact_pairs_with(self.ball_hook.ball)
+                .any(|pair| {
+                    let other = if pair.collider1 == self.ball_hook.ball {
+                        pair.collider2
+                    } else {
+                        pair.collider1
+                    };
+                    other != self.ground && self.touching(pair)
+                })
     }
 
     /// Physics steps taken since the last reset.
@@ -490,18 +576,29 @@ impl World {
         }
         self.commands = cmd;
         for (a, u) in self.actuators.iter_mut().zip(cmd.iter()) {
-            a.command(self.step_index, *u);
+            a.command(self.clock_us, *u);
         }
-        let n = self.cfg.steps_per_cycle();
+        let p = &self.cfg.physics;
+        let (dt, fine) = match p.strike_dt_s {
+            Some(f) if self.striking() => (f, true),
+            _ => (p.dt_s, false),
+        };
+        if dt != self.step_dt {
+            self.step_dt = dt;
+            self.params.dt = dt as Real;
+        }
+        let n = (p.control_dt_s / dt).round() as usize;
         for _ in 0..n {
-            self.physics_step()?;
+            self.physics_step(dt)?;
+            if fine {
+                self.fine_steps += 1;
+            }
         }
         self.read_sensors(self.cfg.physics.control_dt_s);
         Ok(())
     }
 
-    fn physics_step(&mut self) -> Result<()> {
-        let dt = self.cfg.physics.dt_s;
+    fn physics_step(&mut self, dt: f64) -> Result<()> {
         let (q_now, v_now) = if self.has_stiction {
             (self.true_joint_angles(), self.joint_velocities())
         } else {
@@ -513,7 +610,7 @@ impl World {
             .get_multibody_mut(self.robot.multibody)
             .expect("robot");
         for j in Joint::ALL {
-            let mut target = self.actuators[j.index()].servo_target(self.step_index, dt);
+            let mut target = self.actuators[j.index()].servo_target(self.clock_us, dt);
             self.targets[j.index()] = target;
             let th = self.actuators[j.index()].stiction_rad;
             if th > 0.0 {
@@ -573,10 +670,11 @@ impl World {
             &mut s.multibodies,
             &mut s.soft_bodies,
             &mut s.ccd,
-            &(),
+            &self.ball_hook,
             &(),
         );
         self.step_index += 1;
+        self.clock_us += (dt * 1e6).round() as u64;
         self.project_hip_coupling();
         self.turf_on_ball(dt);
         self.check_blow_up()
@@ -866,7 +964,7 @@ impl World {
     /// points are taken in it directly (the collider's world pose is refreshed only by the next
     /// physics step, so mapping through it would mix two instants).
     pub fn sole_contact_forces(&self) -> [Vec<(Vector3<f64>, f64)>; 2] {
-        let dt = self.cfg.physics.dt_s;
+        let dt = self.step_dt;
         [0, 1].map(|i| {
             let sole = self.robot.soles[i];
             let mut out = Vec::new();
@@ -905,6 +1003,11 @@ impl World {
     /// Ball velocity, m/s.
     pub fn ball_velocity(&self) -> Vector3<f64> {
         v3(self.sets.bodies[self.ball].linvel())
+    }
+
+    /// Ball angular velocity, world frame, rad/s.
+    pub fn ball_angular_velocity(&self) -> Vector3<f64> {
+        v3(self.sets.bodies[self.ball].angvel())
     }
 
     /// Where the ball starts after a reset (in front of the right foot).

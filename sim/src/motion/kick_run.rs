@@ -137,7 +137,7 @@ pub fn run_kick(
     let mut foot_speed = 0.0f64;
     let (mut sq, mut nsq) = (0.0, 0usize);
     if let Some(t) = trace.as_deref_mut() {
-        t.push_str("time_s,zmp_ref_x,zmp_ref_y,zmp_est_x,zmp_est_y,zmp_true_x,zmp_true_y,com_target_x,com_target_y,kick_foot_x,kick_foot_y,kick_foot_z,ball_x,ball_y,ball_z,torso_tilt_deg,single_support,kick_sole_x,kick_sole_y,kick_sole_z,torso_roll_deg,torso_pitch_deg,zmp_outside_m");
+        t.push_str("time_s,zmp_ref_x,zmp_ref_y,zmp_est_x,zmp_est_y,zmp_true_x,zmp_true_y,com_target_x,com_target_y,kick_foot_x,kick_foot_y,kick_foot_z,ball_x,ball_y,ball_z,torso_tilt_deg,single_support,kick_sole_x,kick_sole_y,kick_sole_z,torso_roll_deg,torso_pitch_deg,zmp_outside_m,ball_vx,ball_vy,ball_vz,ball_wx,ball_wy,ball_wz");
         for j in crate::joints::Joint::ALL {
             let _ = write!(t, ",{0}_cmd,{0}_meas", j.name());
         }
@@ -290,6 +290,8 @@ pub fn run_kick(
                 world.torso_tilt().to_degrees(), single as u8, ks.x, ks.y, ks.z,
                 world.sensors().torso_rpy.x.to_degrees(), world.sensors().torso_rpy.y.to_degrees(), row_out
             );
+            let (bv, bw) = (world.ball_velocity(), world.ball_angular_velocity());
+            let _ = write!(t, ",{:.4},{:.4},{:.4},{:.3},{:.3},{:.3}", bv.x, bv.y, bv.z, bw.x, bw.y, bw.z);
             // the command sent this cycle and the reading after it
             let meas = world.sensors().joint_angles;
             for j in crate::joints::Joint::ALL {
