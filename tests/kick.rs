@@ -85,12 +85,26 @@ fn kicks_on_either_leg_hit_the_ball_and_stay_up_with_the_balancer_and_fall_witho
     let cfg = WorldConfig::embedded();
     let mut w = World::new(&cfg).unwrap();
     let kin = Kinematics::new(w.description()).unwrap();
-    let kick = forward_kick();
-    // the open-loop failures are pooled over both legs, as the issue asks for "at least one of
-    // those kicks"; measured with 30 random offsets: left 13/30 fall, right 0/30 fall but their
-    // ZMP leaves the polygon by up to 2.2 mm
+    let bezier = forward_kick();
+    let dmp = nao_kick_sim::motion::dmp_kick::DmpKick::imitate(
+        &bezier,
+        &nao_kick_sim::motion::DmpSettings {
+            n_weights: 30,
+            final_phase: 0.1,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    // the open-loop failures are pooled over both kicks and legs, as the issue asks for "at
+    // least one of those kicks"; measured with 30 random offsets each (`nao-kick kick
+    // --no-balance [--dmp] --leg L --trials 30`): the DMP imitation on the right leg falls 30/30,
+    // the other three stay up and inside the polygon
     let mut open_loop_failures = 0;
-    for side in [Side::Right, Side::Left] {
+    let kicks: [&dyn KickTrajectory; 2] = [&bezier, &dmp];
+    for (kick, side) in kicks
+        .iter()
+        .flat_map(|k| [(*k, Side::Right), (*k, Side::Left)])
+    {
         let sign = if side == Side::Right { -1.0 } else { 1.0 };
         for (i, dx) in [-0.01, -0.005, 0.0, 0.005, 0.01].iter().enumerate() {
             for balance in [true, false] {
@@ -101,7 +115,7 @@ fn kicks_on_either_leg_hit_the_ball_and_stay_up_with_the_balancer_and_fall_witho
                     balance,
                     ..Default::default()
                 };
-                let o = run_kick(&mut w, &kin, &kick, side, s, 3.0, None).unwrap();
+                let o = run_kick(&mut w, &kin, kick, side, s, 3.0, None).unwrap();
                 if balance {
                     assert!(
                         o.fell.is_none() && o.hit,

@@ -464,30 +464,22 @@ mod tests {
     #[test]
     fn a_strike_step_that_does_not_divide_the_cycle_or_a_negative_foot_friction_is_named() {
         for (from, to, field) in [
-            (
-                "[physics]",
-                "[physics]\nstrike_dt_s = 0.003",
-                "physics.strike_dt_s",
-            ),
-            (
-                "[physics]",
-                "[physics]\nstrike_dt_s = 0.01",
-                "physics.strike_dt_s",
-            ),
-            (
-                "[ball]",
-                "[ball]\nrobot_friction = -0.2",
-                "ball.robot_friction",
-            ),
+            ("strike_dt_s = 0.0005", "strike_dt_s = 0.003", "physics.strike_dt_s"),
+            ("strike_dt_s = 0.0005", "strike_dt_s = 0.01", "physics.strike_dt_s"),
+            ("robot_friction = 0.3", "robot_friction = -0.2", "ball.robot_friction"),
         ] {
+            assert!(DEFAULT_WORLD_TOML.contains(from), "{from}");
             let text = DEFAULT_WORLD_TOML.replacen(from, to, 1);
             let err = WorldConfig::from_toml_str(&text, ConfigSource::default())
                 .unwrap_err()
                 .to_string();
             assert!(err.contains(field), "{to}: {err}");
         }
-        let text = DEFAULT_WORLD_TOML.replacen("[physics]", "[physics]\nstrike_dt_s = 0.0005", 1);
-        assert!(WorldConfig::from_toml_str(&text, ConfigSource::default()).is_ok());
+        // without the strike line the world steps at dt_s throughout
+        let text = DEFAULT_WORLD_TOML.replacen("strike_dt_s = 0.0005", "", 1);
+        let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
+        assert_eq!(cfg.physics.strike_dt_s, None);
+        assert_eq!(WorldConfig::embedded().physics.strike_dt_s, Some(0.0005));
     }
 
     #[test]
