@@ -554,10 +554,13 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
         stand.push(s.real_time_factor);
     }
     let mut swing = Vec::new();
+    let mut swing_steps = Vec::new();
     for _ in 0..repeats {
         world.reset(0);
         let (sim, wall, _) = run_swing(&mut world, 3.0)?;
         swing.push(sim / wall);
+        // physics steps actually taken (the strike's finer steps included)
+        swing_steps.push(world.physics_steps() as f64 / wall);
     }
     let mut resets = Vec::new();
     for _ in 0..repeats {
@@ -573,7 +576,7 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
     let build_ms = t0.elapsed().as_secs_f64() * 1e3;
     // whole kick evaluations (the imitated kick, ball to rest) on 1 and 2 threads
     // (the batch evaluator: one env per thread, built before the clock starts)
-    let kick_rate = |threads: usize| -> Result<f64> {
+    let kick_rate = |threads: usize| -> Result<(f64, f64)> {
         // the kick episodes run on this bench's world (robot model, step, effects)
         let env_cfg = nao_kick_env::KickEnvConfig {
             world: cfg.clone(),
@@ -583,16 +586,21 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
         let xs = vec![vec![0.0; batch.action_dim()]; 24];
         let t0 = Instant::now();
         let r = batch.evaluate(&xs, 1)?;
+        let wall = t0.elapsed().as_secs_f64();
         if r.iter().any(|v| !v.reward.is_finite()) {
             bail!("a benchmark kick failed");
         }
-        Ok(xs.len() as f64 / t0.elapsed().as_secs_f64())
+        let steps: u64 = r.iter().map(|v| v.info.physics_steps).sum();
+        Ok((xs.len() as f64 / wall, steps as f64 / xs.len() as f64))
     };
     let mut one = Vec::new();
     let mut two = Vec::new();
+    let mut kick_steps = 0.0;
     for _ in 0..repeats {
-        one.push(kick_rate(1)?);
-        two.push(kick_rate(2)?);
+        let (r1, s1) = kick_rate(1)?;
+        one.push(r1);
+        kick_steps = s1;
+        two.push(kick_rate(2)?.0);
     }
     let (k1, k2) = (median(one), median(two));
     let (stand_rtf, swing_rtf, reset_us) = (median(stand), median(swing), median(resets));
@@ -603,11 +611,13 @@ fn bench(cfg: &WorldConfig, as_json: bool, repeats: usize) -> Result<()> {
         "stand_rtf": stand_rtf,
         "stand_steps_per_s": stand_rtf * steps_per_s,
         "swing_rtf": swing_rtf,
-        "swing_steps_per_s": swing_rtf * steps_per_s,
+        "swing_steps_per_s": median(swing_steps),
         "reset_us": reset_us,
         "build_world_ms": build_ms,
         "kick_evals_per_s_1thread": k1,
         "kick_evals_per_s_2threads": k2,
+        "kick_physics_steps": kick_steps,
+        "kick_steps_per_s_1thread": k1 * kick_steps,
         "repeats": repeats,
         "threads": 1,
     });

@@ -131,7 +131,9 @@ def main():
     res = {"episode_sim_s": sim_s,
            "nao_kick": {"dt_s": 0.005, "episodes_per_s_1core": ours["kick_evals_per_s_1thread"],
                         "episodes_per_s_2cores": ours["kick_evals_per_s_2threads"],
-                        "steps_per_s_1core": ours["kick_evals_per_s_1thread"] * sim_s / 0.005}}
+                        # physics steps actually taken: 5 ms, and 0.5 ms for the strike's cycles
+                        "steps_per_s_1core": ours.get("kick_steps_per_s_1thread",
+                                                      ours["kick_evals_per_s_1thread"] * sim_s / 0.005)}}
     try:
         import mujoco
         import numpy as np
@@ -187,7 +189,7 @@ def main():
     else:
         n, mj = res["nao_kick"], res["mujoco"]
         print(f"episode: {sim_s:.2f} s simulated (kick + ball to rest)")
-        print(f"nao-kick (Rapier, dt 5 ms): {n['steps_per_s_1core']:9.0f} steps/s, "
+        print(f"nao-kick (Rapier, dt 5 ms, strike 0.5 ms): {n['steps_per_s_1core']:9.0f} steps/s, "
               f"{n['episodes_per_s_1core']:5.1f} episodes/s on 1 core, {n['episodes_per_s_2cores']:5.1f} on 2")
         print(f"MuJoCo {mj['version']} (dt 2 ms):   {mj['steps_per_s_1core']:9.0f} steps/s, "
               f"{e1:5.1f} episodes/s on 1 core, {e2:5.1f} on 2")
