@@ -101,13 +101,39 @@ pub fn load_kick(
     }
 }
 
+/// Trial `t` of a kick series: resets the world (seed `t`) and places the ball ±1 cm at random
+/// (uniform, from `rng`) around its nominal place plus the context's offset, mirrored for a left
+/// kick. Returns the random offset (dx, dy), m.
+pub fn place_trial(
+    world: &mut World,
+    t: usize,
+    rng: &mut rand_chacha::ChaCha8Rng,
+    side: Side,
+    context: &KickContext,
+) -> Result<(f64, f64)> {
+    world.reset(t as u64);
+    let (dx, dy): (f64, f64) = (rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01));
+    let (ox, oy) = (context.ball_offset_m[0], context.ball_offset_m[1]);
+    let mut p = world.ball_start() + nalgebra::Vector3::new(dx + ox, dy + oy, 0.0);
+    if side == Side::Left {
+        p.y = -p.y;
+    }
+    world.set_ball(p, nalgebra::Vector3::zeros(), false)?;
+    Ok((dx, dy))
+}
+
+/// Parses `--leg`.
+pub fn parse_leg(leg: &str) -> Result<Side> {
+    match leg {
+        "right" => Ok(Side::Right),
+        "left" => Ok(Side::Left),
+        other => bail!("--leg must be left or right, got `{other}`"),
+    }
+}
+
 /// Runs `trials` kicks with the ball placed ±1 cm at random (seeded) and writes the results.
 pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
-    let side = match a.leg.as_str() {
-        "right" => Side::Right,
-        "left" => Side::Left,
-        other => bail!("--leg must be left or right, got `{other}`"),
-    };
+    let side = parse_leg(&a.leg)?;
     if a.trials == 0 {
         bail!("--trials must be ≥ 1");
     }
@@ -119,14 +145,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
     let mut rows = String::from("trial,ball_dx_m,ball_dy_m,fell,hit,distance_m,direction_deg,max_zmp_outside_m,max_torso_tilt_deg,ball_speed_m_s,min_zmp_margin_m,zmp_est_rms_model_m,zmp_est_rms_measured_m,com_est_rms_model_m,com_est_rms_measured_m\n");
     let mut outcomes: Vec<KickOutcome> = Vec::new();
     for t in 0..a.trials {
-        world.reset(t as u64);
-        let (dx, dy): (f64, f64) = (rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01));
-        let (ox, oy) = (a.context.ball_offset_m[0], a.context.ball_offset_m[1]);
-        let mut p = world.ball_start() + nalgebra::Vector3::new(dx + ox, dy + oy, 0.0);
-        if side == Side::Left {
-            p.y = -p.y;
-        }
-        world.set_ball(p, nalgebra::Vector3::zeros(), false)?;
+        let (dx, dy) = place_trial(&mut world, t, &mut rng, side, &a.context)?;
         let settings = KickSettings {
             balance: !a.no_balance,
             compare_estimators: true,

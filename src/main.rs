@@ -10,6 +10,7 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+mod accuracy_cmd;
 mod compare_cmd;
 mod dmp_cmd;
 mod gap_cmd;
@@ -98,6 +99,9 @@ enum Command {
         #[arg(long, default_value = "runs/kick")]
         out: PathBuf,
     },
+    /// Check the physics step: the same seeded kicks on the world and on a fine reference of it
+    /// (small steps throughout), kick by kick; writes accuracy.csv and accuracy.json.
+    Accuracy(accuracy_cmd::AccuracyArgs),
     /// Search the kick's DMP weights (CMA-ES or PI^BB on 2 cores) and check the best kick.
     Optimize {
         /// Job file (configs/jobs/*.toml); the shipped CMA-ES job when absent.
@@ -438,6 +442,7 @@ fn main() -> Result<()> {
             },
             &cfg,
         )?,
+        Command::Accuracy(a) => accuracy_cmd::run(a, &cfg)?,
         Command::Optimize {
             config,
             out,

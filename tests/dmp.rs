@@ -3,7 +3,7 @@
 
 use nao_kick_sim::motion::bezier::{BezierKick, Continuity};
 use nao_kick_sim::motion::demo_io::{parse_demo_csv, read_demo_csv};
-use nao_kick_sim::motion::{DerivativeSource, Demonstration, Dmp, DmpSettings, Integrator};
+use nao_kick_sim::motion::{Demonstration, DerivativeSource, Dmp, DmpSettings, Integrator};
 use std::path::PathBuf;
 
 fn kicks() -> PathBuf {

@@ -286,7 +286,14 @@ fn a_strike_step_refines_only_the_strike_and_keeps_the_control_clock() {
     let cycles = w.time() / 0.01;
     // fine cycles take 20 steps, coarse ones 2: a handful of strike cycles among ~400
     let fine_cycles = fine / 20;
-    assert!(fine_cycles >= 3 && (fine_cycles as f64) < 0.25 * cycles, "{fine} fine of {all} steps");
+    assert!(
+        fine_cycles >= 3 && (fine_cycles as f64) < 0.25 * cycles,
+        "{fine} fine of {all} steps"
+    );
     assert_eq!(all - fine, 2 * (cycles.round() as u64 - fine_cycles));
-    assert!((cycles - cycles.round()).abs() < 1e-9, "time {} s", w.time());
+    assert!(
+        (cycles - cycles.round()).abs() < 1e-9,
+        "time {} s",
+        w.time()
+    );
 }

@@ -464,9 +464,21 @@ mod tests {
     #[test]
     fn a_strike_step_that_does_not_divide_the_cycle_or_a_negative_foot_friction_is_named() {
         for (from, to, field) in [
-            ("strike_dt_s = 0.0005", "strike_dt_s = 0.003", "physics.strike_dt_s"),
-            ("strike_dt_s = 0.0005", "strike_dt_s = 0.01", "physics.strike_dt_s"),
-            ("robot_friction = 0.3", "robot_friction = -0.2", "ball.robot_friction"),
+            (
+                "strike_dt_s = 0.0005",
+                "strike_dt_s = 0.003",
+                "physics.strike_dt_s",
+            ),
+            (
+                "strike_dt_s = 0.0005",
+                "strike_dt_s = 0.01",
+                "physics.strike_dt_s",
+            ),
+            (
+                "robot_friction = 0.3",
+                "robot_friction = -0.2",
+                "ball.robot_friction",
+            ),
         ] {
             assert!(DEFAULT_WORLD_TOML.contains(from), "{from}");
             let text = DEFAULT_WORLD_TOML.replacen(from, to, 1);

@@ -468,7 +468,11 @@ mod tests {
         // finer steps in between release it at the same time, 20 ms after the command
         a.command(20_000, 2.0);
         for s in 0..40 {
-            assert_eq!(a.servo_target(20_000 + s * 500, 0.0005), 1.0, "fine step {s}");
+            assert_eq!(
+                a.servo_target(20_000 + s * 500, 0.0005),
+                1.0,
+                "fine step {s}"
+            );
         }
         assert_eq!(a.servo_target(40_000, 0.0005), 2.0);
     }

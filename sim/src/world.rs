@@ -485,8 +485,7 @@ impl World {
             let pose = self.sole_poses()[i];
             let at = pose.translation.vector;
             let v = body.velocity_at_point(Vector::new(at.x as Real, at.y as Real, at.z as Real));
-            (at - ball).norm() <= p.strike_distance_m
-                && v3(v).norm() >= p.strike_sole_speed_m_s
+            (at - ball).norm() <= p.strike_distance_m && v3(v).norm() >= p.strike_sole_speed_m_s
         });
         near_fast
             || self

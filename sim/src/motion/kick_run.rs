@@ -291,7 +291,11 @@ pub fn run_kick(
                 world.sensors().torso_rpy.x.to_degrees(), world.sensors().torso_rpy.y.to_degrees(), row_out
             );
             let (bv, bw) = (world.ball_velocity(), world.ball_angular_velocity());
-            let _ = write!(t, ",{:.4},{:.4},{:.4},{:.3},{:.3},{:.3}", bv.x, bv.y, bv.z, bw.x, bw.y, bw.z);
+            let _ = write!(
+                t,
+                ",{:.4},{:.4},{:.4},{:.3},{:.3},{:.3}",
+                bv.x, bv.y, bv.z, bw.x, bw.y, bw.z
+            );
             // the command sent this cycle and the reading after it
             let meas = world.sensors().joint_angles;
             for j in crate::joints::Joint::ALL {

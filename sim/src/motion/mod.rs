@@ -8,4 +8,4 @@ pub mod kick_engine;
 pub mod kick_run;
 pub mod quintic;
 
-pub use dmp::{DerivativeSource, Demonstration, Dmp, DmpExecution, DmpSettings, Integrator};
+pub use dmp::{Demonstration, DerivativeSource, Dmp, DmpExecution, DmpSettings, Integrator};
