@@ -33,10 +33,15 @@ fn imitating_the_2015_demo_with_bhuman_settings_reproduces_it() {
     let dmp = Dmp::imitate(&demo, &DmpSettings::bhuman_2015()).unwrap();
     assert_eq!(dmp.flat_weights().len(), 105);
     let (cols, end, _) = rollout(&dmp);
+    assert_reproduces_demo(&demo, &cols, &end);
+}
+
+/// The issue's bounds on a reproduction of the 2015 demo (data in mm): 2.5 mm RMS in x and z,
+/// the end within 5 mm of (46.2, 0, 37.0).
+fn assert_reproduces_demo(demo: &Demonstration, cols: &[Vec<f64>], end: &[f64]) {
     let x: Vec<f64> = demo.y.iter().map(|r| r[0]).collect();
     let z: Vec<f64> = demo.y.iter().map(|r| r[2]).collect();
     let (rx, rz) = (rms(&cols[0], &x), rms(&cols[2], &z));
-    // issue bound: 2.5 mm RMS in x and z (data in mm)
     assert!(rx <= 2.5 && rz <= 2.5, "RMS x {rx:.2} mm, z {rz:.2} mm");
     let d = ((end[0] - 46.2).powi(2) + end[1].powi(2) + (end[2] - 37.0).powi(2)).sqrt();
     assert!(d <= 5.0, "end {end:?} is {d:.2} mm from (46.2, 0, 37.0)");
@@ -61,13 +66,8 @@ fn with_a_refined_integrator_the_final_velocity_is_the_demonstrated_one() {
     // issue bound: 3 % of the demonstrated (1993, −297) mm/s
     assert!((v[0] - 1993.0).abs() <= 0.03 * 1993.0, "vx {}", v[0]);
     assert!((v[2] + 297.0).abs() <= 0.03 * 297.0, "vz {}", v[2]);
-    // and the fit still reproduces the path (issue bounds: 2.5 mm RMS, 5 mm at the end)
-    let x: Vec<f64> = demo.y.iter().map(|r| r[0]).collect();
-    let z: Vec<f64> = demo.y.iter().map(|r| r[2]).collect();
-    let (rx, rz) = (rms(&cols[0], &x), rms(&cols[2], &z));
-    assert!(rx <= 2.5 && rz <= 2.5, "RMS x {rx:.2} mm, z {rz:.2} mm");
-    let d = ((end[0] - 46.2).powi(2) + end[1].powi(2) + (end[2] - 37.0).powi(2)).sqrt();
-    assert!(d <= 5.0, "end {end:?} is {d:.2} mm from (46.2, 0, 37.0)");
+    // and the fit still reproduces the path
+    assert_reproduces_demo(&demo, &cols, &end);
 
     // the acceleration column as given ends well short of −297 in z: the disagreement above
     let dmp = Dmp::imitate(&judy(), &settings).unwrap();

@@ -77,14 +77,18 @@ impl Joint {
         Joint::RAnkleRoll,
     ];
 
-    /// The 12 leg joints, left then right.
-    pub const LEGS: [Joint; 12] = [
+    /// The left leg's 6 joints, hip to ankle.
+    pub const LEFT_LEG: [Joint; 6] = [
         Joint::LHipYawPitch,
         Joint::LHipRoll,
         Joint::LHipPitch,
         Joint::LKneePitch,
         Joint::LAnklePitch,
         Joint::LAnkleRoll,
+    ];
+
+    /// The right leg's 6 joints, hip to ankle.
+    pub const RIGHT_LEG: [Joint; 6] = [
         Joint::RHipYawPitch,
         Joint::RHipRoll,
         Joint::RHipPitch,
@@ -92,6 +96,18 @@ impl Joint {
         Joint::RAnklePitch,
         Joint::RAnkleRoll,
     ];
+
+    /// The 12 leg joints, left then right.
+    pub const LEGS: [Joint; 12] = {
+        let mut legs = [Joint::LHipYawPitch; 12];
+        let mut i = 0;
+        while i < 6 {
+            legs[i] = Self::LEFT_LEG[i];
+            legs[i + 6] = Self::RIGHT_LEG[i];
+            i += 1;
+        }
+        legs
+    };
 
     /// Index into per-joint arrays.
     pub fn index(self) -> usize {

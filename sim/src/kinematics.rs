@@ -23,22 +23,8 @@ pub enum Side {
 impl Side {
     fn joints(self) -> [Joint; 6] {
         match self {
-            Side::Left => [
-                Joint::LHipYawPitch,
-                Joint::LHipRoll,
-                Joint::LHipPitch,
-                Joint::LKneePitch,
-                Joint::LAnklePitch,
-                Joint::LAnkleRoll,
-            ],
-            Side::Right => [
-                Joint::RHipYawPitch,
-                Joint::RHipRoll,
-                Joint::RHipPitch,
-                Joint::RKneePitch,
-                Joint::RAnklePitch,
-                Joint::RAnkleRoll,
-            ],
+            Side::Left => Joint::LEFT_LEG,
+            Side::Right => Joint::RIGHT_LEG,
         }
     }
 

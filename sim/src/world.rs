@@ -480,10 +480,10 @@ impl World {
             return false;
         }
         let ball = self.ball_position();
+        let soles = self.sole_poses();
         let near_fast = (0..2).any(|i| {
             let body = &self.sets.bodies[self.robot.feet[i]];
-            let pose = self.sole_poses()[i];
-            let at = pose.translation.vector;
+            let at = soles[i].translation.vector;
             let v = body.velocity_at_point(Vector::new(at.x as Real, at.y as Real, at.z as Real));
             (at - ball).norm() <= p.strike_distance_m && v3(v).norm() >= p.strike_sole_speed_m_s
         });

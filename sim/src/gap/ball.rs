@@ -11,6 +11,7 @@ use super::fit::lag1_autocorrelation;
 use super::model::ModelFile;
 use super::{Calibration, Finding, GapOptions, Report, Rmse};
 use crate::error::{Result, SimError};
+use crate::io::{data_error, CsvData};
 use crate::world::World;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -43,54 +44,19 @@ pub struct BallRecording {
 impl BallRecording {
     /// Parses `trial,time_s,x_m,y_m`; errors name the file and line.
     pub fn parse(text: &str, file: &str) -> Result<BallRecording> {
-        let err = |line: usize, reason: String| SimError::Data {
-            file: file.into(),
-            line,
-            reason,
-        };
-        let mut rdr = csv::ReaderBuilder::new()
-            .trim(csv::Trim::All)
-            .from_reader(text.as_bytes());
-        let header: Vec<String> = rdr
-            .headers()
-            .map_err(|e| err(1, e.to_string()))?
-            .iter()
-            .map(str::to_string)
-            .collect();
-        let col = |name: &str| -> Result<usize> {
-            header.iter().position(|h| h == name).ok_or_else(|| {
-                err(
-                    1,
-                    format!("missing column `{name}` (need trial,time_s,x_m,y_m)"),
-                )
-            })
-        };
+        let mut csv = CsvData::new(text, file)?;
+        let col = |name: &str| csv.require(name, "trial,time_s,x_m,y_m");
         let (ct, cs, cx, cy) = (col("trial")?, col("time_s")?, col("x_m")?, col("y_m")?);
         let mut rec = BallRecording::default();
         let mut index: BTreeMap<u64, usize> = BTreeMap::new();
-        for (i, r) in rdr.records().enumerate() {
-            let line = i + 2;
-            let r = r.map_err(|e| err(line, e.to_string()))?;
-            let get = |c: usize, name: &str| -> Result<f64> {
-                let s = r
-                    .get(c)
-                    .ok_or_else(|| err(line, format!("column `{name}` is missing")))?;
-                let v: f64 = s
-                    .parse()
-                    .map_err(|_| err(line, format!("column `{name}`: `{s}` is not a number")))?;
-                if !v.is_finite() {
-                    return Err(err(line, format!("column `{name}` is {v}")));
-                }
-                Ok(v)
-            };
-            let ts = r.get(ct).unwrap_or("");
-            let id: u64 = ts.parse().map_err(|_| {
-                err(
-                    line,
-                    format!("column `trial`: `{ts}` is not a trial number"),
-                )
-            })?;
-            let (t, x, y) = (get(cs, "time_s")?, get(cx, "x_m")?, get(cy, "y_m")?);
+        for r in csv.rows() {
+            let r = r?;
+            let id = r.trial(ct)?;
+            let (t, x, y) = (
+                r.number(cs, "time_s")?,
+                r.number(cx, "x_m")?,
+                r.number(cy, "y_m")?,
+            );
             let k = *index.entry(id).or_insert_with(|| {
                 rec.trials.push(BallTrial {
                     id,
@@ -101,12 +67,9 @@ impl BallRecording {
             let tr = &mut rec.trials[k];
             if let Some(p) = tr.time.last() {
                 if t <= *p {
-                    return Err(err(
-                        line,
-                        format!(
-                            "column `time_s`: {t} does not increase in trial {id} (previous {p})"
-                        ),
-                    ));
+                    return Err(r.error(format!(
+                        "column `time_s`: {t} does not increase in trial {id} (previous {p})"
+                    )));
                 }
             }
             tr.time.push(t);
@@ -115,15 +78,15 @@ impl BallRecording {
         }
         for tr in &rec.trials {
             if tr.time.len() < 12 {
-                return Err(SimError::Data {
-                    file: file.into(),
-                    line: 0,
-                    reason: format!(
+                return Err(data_error(
+                    file,
+                    0,
+                    format!(
                         "trial {} has {} samples; the start state needs the first 10 and a prediction more",
                         tr.id,
                         tr.time.len()
                     ),
-                });
+                ));
             }
         }
         Ok(rec)

@@ -297,14 +297,7 @@ pub fn hidden_case(base: &WorldConfig, seed: u64, effects: usize, first: Effect)
 }
 
 /// The demo's motors: the six of the left leg.
-pub const DEMO_JOINTS: [Joint; 6] = [
-    Joint::LHipYawPitch,
-    Joint::LHipRoll,
-    Joint::LHipPitch,
-    Joint::LKneePitch,
-    Joint::LAnklePitch,
-    Joint::LAnkleRoll,
-];
+pub const DEMO_JOINTS: [Joint; 6] = Joint::LEFT_LEG;
 
 /// The paper's story: the paper's step experiment on the robot with its 30 ms dead time — each
 /// demo motor steps by 0.05–0.3 rad from rest, 11 times, recorded 0.15 s either side.

@@ -2,69 +2,36 @@
 
 use super::dmp::Demonstration;
 use crate::error::{Result, SimError};
+use crate::io::{data_error, CsvData};
 use std::path::Path;
 
 /// Parses a demonstration CSV; `file` names it in errors (which give the line).
 pub fn parse_demo_csv(text: &str, file: &str) -> Result<Demonstration> {
-    let err = |line: usize, reason: String| SimError::Data {
-        file: file.into(),
-        line,
-        reason,
-    };
-    let mut rdr = csv::ReaderBuilder::new()
-        .trim(csv::Trim::All)
-        .from_reader(text.as_bytes());
-    let header: Vec<String> = rdr
-        .headers()
-        .map_err(|e| err(1, e.to_string()))?
-        .iter()
-        .map(str::to_string)
-        .collect();
-    let col = |name: &str| header.iter().position(|h| h == name);
-    let need = |name: &str| {
-        col(name).ok_or_else(|| err(1, format!("missing column `{name}` (need t,x,y,z)")))
-    };
+    let mut csv = CsvData::new(text, file)?;
+    let need = |name: &str| csv.require(name, "t,x,y,z");
     let (ct, cx, cy, cz) = (need("t")?, need("x")?, need("y")?, need("z")?);
-    let vel = [col("vx"), col("vy"), col("vz")];
-    let acc = [col("ax"), col("ay"), col("az")];
+    let vel = [csv.column("vx"), csv.column("vy"), csv.column("vz")];
+    let acc = [csv.column("ax"), csv.column("ay"), csv.column("az")];
     let has_vel = vel.iter().all(Option::is_some);
     let has_acc = acc.iter().all(Option::is_some);
     if vel.iter().any(Option::is_some) && !has_vel {
-        return Err(err(1, "velocity columns must be all of vx,vy,vz".into()));
+        return Err(csv.error(1, "velocity columns must be all of vx,vy,vz".into()));
     }
     if acc.iter().any(Option::is_some) && !has_acc {
-        return Err(err(
-            1,
-            "acceleration columns must be all of ax,ay,az".into(),
-        ));
+        return Err(csv.error(1, "acceleration columns must be all of ax,ay,az".into()));
     }
     let mut demo = Demonstration {
         yd: has_vel.then(Vec::new),
         ydd: has_acc.then(Vec::new),
         ..Default::default()
     };
-    for (i, rec) in rdr.records().enumerate() {
-        let line = i + 2;
-        let rec = rec.map_err(|e| err(line, e.to_string()))?;
-        let get = |c: usize, name: &str| -> Result<f64> {
-            let s = rec
-                .get(c)
-                .ok_or_else(|| err(line, format!("column `{name}` is missing")))?;
-            let v: f64 = s
-                .parse()
-                .map_err(|_| err(line, format!("column `{name}`: `{s}` is not a number")))?;
-            if !v.is_finite() {
-                return Err(err(line, format!("column `{name}` is {v}")));
-            }
-            Ok(v)
-        };
+    for row in csv.rows() {
+        let row = row?;
+        let get = |c: usize, name: &str| row.number(c, name);
         let t = get(ct, "t")?;
         if let Some(prev) = demo.t.last() {
             if t <= *prev {
-                return Err(err(
-                    line,
-                    format!("time {t} does not increase (previous {prev})"),
-                ));
+                return Err(row.error(format!("time {t} does not increase (previous {prev})")));
             }
         }
         demo.t.push(t);
@@ -86,7 +53,8 @@ pub fn parse_demo_csv(text: &str, file: &str) -> Result<Demonstration> {
         }
     }
     if demo.t.len() < 4 {
-        return Err(err(
+        return Err(data_error(
+            file,
             demo.t.len() + 1,
             format!("needs at least 4 samples, got {}", demo.t.len()),
         ));

@@ -3,6 +3,7 @@
 //! tick, `time_s` restarting at 0 in every trial. Real robot logs in this format work the same.
 
 use crate::error::{Result, SimError};
+use crate::io::{data_error, CsvData};
 use crate::joints::Joint;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -38,23 +39,8 @@ pub struct Recording {
 impl Recording {
     /// Parses the CSV text; errors name the file, line and column.
     pub fn parse(text: &str, file: &str) -> Result<Recording> {
-        let err = |line: usize, reason: String| SimError::Data {
-            file: file.into(),
-            line,
-            reason,
-        };
-        let mut rdr = csv::ReaderBuilder::new()
-            .trim(csv::Trim::All)
-            .from_reader(text.as_bytes());
-        let header: Vec<String> = rdr
-            .headers()
-            .map_err(|e| err(1, e.to_string()))?
-            .iter()
-            .map(str::to_string)
-            .collect();
-        let col = |name: &str| -> Result<usize> {
-            header.iter().position(|h| h == name).ok_or_else(|| err(1, format!("missing column `{name}` (need trial,time_s,joint,command_rad,measured_rad)")))
-        };
+        let mut csv = CsvData::new(text, file)?;
+        let col = |name: &str| csv.require(name, "trial,time_s,joint,command_rad,measured_rad");
         let (ct, cs, cj, cc, cm) = (
             col("trial")?,
             col("time_s")?,
@@ -66,39 +52,19 @@ impl Recording {
         let mut index: BTreeMap<u64, usize> = BTreeMap::new();
         // per (trial, joint): the times seen, to check monotonic time
         let mut times: BTreeMap<(u64, Joint), Vec<f64>> = BTreeMap::new();
-        for (i, rec) in rdr.records().enumerate() {
-            let line = i + 2;
-            let rec = rec.map_err(|e| err(line, e.to_string()))?;
-            let field = |c: usize, name: &str| -> Result<&str> {
-                rec.get(c)
-                    .ok_or_else(|| err(line, format!("column `{name}` is missing")))
-            };
-            let num = |c: usize, name: &str| -> Result<f64> {
-                let s = field(c, name)?;
-                let v: f64 = s
-                    .parse()
-                    .map_err(|_| err(line, format!("column `{name}`: `{s}` is not a number")))?;
-                if !v.is_finite() {
-                    return Err(err(line, format!("column `{name}` is {v}")));
-                }
-                Ok(v)
-            };
-            let trial_s = field(ct, "trial")?;
-            let trial: u64 = trial_s.parse().map_err(|_| {
-                err(
-                    line,
-                    format!("column `trial`: `{trial_s}` is not a trial number"),
-                )
-            })?;
+        for rec in csv.rows() {
+            let rec = rec?;
+            let num = |c: usize, name: &str| rec.number(c, name);
+            let trial = rec.trial(ct)?;
             let t = num(cs, "time_s")?;
-            let name = field(cj, "joint")?;
+            let name = rec.field(cj, "joint")?;
             let joint = Joint::from_name(name)
-                .ok_or_else(|| err(line, format!("column `joint`: unknown joint `{name}`")))?;
+                .ok_or_else(|| rec.error(format!("column `joint`: unknown joint `{name}`")))?;
             let (c, m) = (num(cc, "command_rad")?, num(cm, "measured_rad")?);
             let ts = times.entry((trial, joint)).or_default();
             if let Some(prev) = ts.last() {
                 if t <= *prev {
-                    return Err(err(line, format!("column `time_s`: {t} does not increase for {name} in trial {trial} (previous {prev})")));
+                    return Err(rec.error(format!("column `time_s`: {t} does not increase for {name} in trial {trial} (previous {prev})")));
                 }
             }
             ts.push(t);
@@ -116,19 +82,17 @@ impl Recording {
             if s.command.len() > tr.time.len() {
                 tr.time.push(t);
             } else if (tr.time[s.command.len() - 1] - t).abs() > 1e-6 {
-                return Err(err(
-                    line,
-                    format!(
-                        "column `time_s`: {t} is off the trial's time grid ({} expected)",
-                        tr.time[s.command.len() - 1]
-                    ),
-                ));
+                return Err(rec.error(format!(
+                    "column `time_s`: {t} is off the trial's time grid ({} expected)",
+                    tr.time[s.command.len() - 1]
+                )));
             }
         }
         for tr in &trials {
             for (j, s) in &tr.joints {
                 if s.command.len() != tr.time.len() {
-                    return Err(err(
+                    return Err(data_error(
+                        file,
                         0,
                         format!(
                             "trial {}: {} has {} samples, the trial has {}",
@@ -142,7 +106,7 @@ impl Recording {
             }
         }
         if trials.is_empty() {
-            return Err(err(2, "no data rows".into()));
+            return Err(data_error(file, 2, "no data rows".into()));
         }
         Ok(Recording { trials })
     }
