@@ -67,7 +67,7 @@ enum Command {
     /// DMP tools (imitation of a demonstration).
     #[command(subcommand)]
     Dmp(dmp_cmd::DmpCommand),
-    /// Run kicks on the simulated robot (work in progress: the balance and the kick are being tuned).
+    /// Run kicks on the simulated robot (balanced or open loop) and report distance, ZMP and tilt per kick.
     Kick {
         /// Bézier kick file; the shipped configs/kicks/sim_forward.toml when absent.
         #[arg(long)]

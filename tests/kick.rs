@@ -1,5 +1,5 @@
-//! The kick engine's balance on the simulated robot (work in progress: the full kick does not
-//! yet stay up; see the issue notes). What holds today is tested here.
+//! The kick engine on the simulated robot: standing on one leg, the balanced Bézier and DMP
+//! kicks on both legs, the open-loop comparison, the foot–ball contact and the strike step.
 
 use nalgebra::Vector3;
 use nao_kick_sim::kinematics::{Kinematics, Side};
@@ -295,5 +295,56 @@ fn a_strike_step_refines_only_the_strike_and_keeps_the_control_clock() {
         (cycles - cycles.round()).abs() < 1e-9,
         "time {} s",
         w.time()
+    );
+}
+
+/// Once the kicked ball has left the foot and moves away faster than the foot follows, the
+/// world goes back to the coarse step: the follow-through near the ball is not a strike.
+#[test]
+fn the_strike_step_ends_when_the_kicked_ball_moves_away_from_the_foot() {
+    use nao_kick_sim::motion::kick_engine::KickEngine;
+    let cfg = WorldConfig::embedded();
+    let mut w = World::new(&cfg).unwrap();
+    let kin = Kinematics::new(w.description()).unwrap();
+    w.reset(0);
+    let traj = forward_kick();
+    let stand = *w.stand_pose();
+    let q0 = w.sensors().joint_angles;
+    let mut engine =
+        KickEngine::new(&kin, &traj, Side::Right, &stand, &q0, KickSettings::default()).unwrap();
+    let ball0 = w.ball_position();
+    let mut cmd = stand;
+    // (fine steps this cycle, ball moving, ball–sole distance growing)
+    let mut cycles: Vec<(u64, bool, bool)> = Vec::new();
+    let mut last_gap = f64::INFINITY;
+    while !engine.done() {
+        let s = w.sensors().clone();
+        cmd = engine
+            .step(
+                &cmd,
+                &s.joint_angles,
+                (s.torso_rpy.x, s.torso_rpy.y),
+                &s.torso_accel_world,
+            )
+            .unwrap();
+        let fine0 = w.fine_physics_steps();
+        w.control_step(&cmd).unwrap();
+        let gap = (w.ball_position() - w.sole_poses()[1].translation.vector).norm();
+        let moving = (w.ball_position() - ball0).norm() > 0.01;
+        cycles.push((w.fine_physics_steps() - fine0, moving, gap > last_gap));
+        last_gap = gap;
+    }
+    let before: u64 = cycles.iter().filter(|c| !c.1).map(|c| c.0).sum();
+    // from the first cycle in which the moving ball is further from the sole than before
+    let leaving = cycles
+        .iter()
+        .position(|c| c.1 && c.2)
+        .expect("the ball is kicked away");
+    let after: u64 = cycles[leaving + 1..].iter().map(|c| c.0).sum();
+    assert!(before >= 3 * 20, "only {before} fine steps before the contact");
+    assert!(
+        after <= 2 * 20,
+        "{after} fine steps after the ball left the foot (cycle {leaving} of {})",
+        cycles.len()
     );
 }

@@ -35,8 +35,9 @@ pub struct PhysicsConfig {
     /// Rapier's `num_internal_stabilization_iterations` (0 stops the feet creeping).
     pub stabilization_iterations: usize,
     /// A finer physics step for the strike: taken for whole control cycles while a sole moves
-    /// faster than `strike_sole_speed_m_s` within `strike_distance_m` of the ball, or while the
-    /// ball touches the robot. Absent: `dt_s` throughout.
+    /// faster than `strike_sole_speed_m_s` within `strike_distance_m` of the ball (not once the
+    /// kicked ball moves away from the sole faster than the sole follows), or while the ball
+    /// touches the robot. Absent: `dt_s` throughout.
     #[serde(default)]
     pub strike_dt_s: Option<f64>,
     /// Sole speed that counts as striking, m/s.

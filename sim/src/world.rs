@@ -24,6 +24,8 @@ use rapier3d::prelude::*;
 pub const TOUCH_DISTANCE: f64 = 1e-3;
 /// Linear speed that no body of this world reaches in a sane simulation, m/s.
 pub const ABSURD_SPEED: f64 = 50.0;
+/// Below this speed the ball counts as lying still for the strike step, m/s.
+const BALL_AT_REST_M_S: f64 = 0.05;
 /// Angular speed that no body of this world reaches in a sane simulation, rad/s.
 pub const ABSURD_SPIN: f64 = 2000.0;
 
@@ -473,19 +475,26 @@ impl World {
     }
 
     /// Whether the coming control cycle is a strike (`physics.strike_dt_s`): a sole faster than
-    /// the strike speed near the ball, or the ball touching the robot.
+    /// the strike speed near the ball and closing in on it, or the ball touching the robot.
     fn striking(&self) -> bool {
         let p = &self.cfg.physics;
         if p.strike_dt_s.is_none() {
             return false;
         }
         let ball = self.ball_position();
+        let ball_v = self.ball_velocity();
         let soles = self.sole_poses();
         let near_fast = (0..2).any(|i| {
             let body = &self.sets.bodies[self.robot.feet[i]];
             let at = soles[i].translation.vector;
-            let v = body.velocity_at_point(Vector::new(at.x as Real, at.y as Real, at.z as Real));
-            (at - ball).norm() <= p.strike_distance_m && v3(v).norm() >= p.strike_sole_speed_m_s
+            let v = v3(body.velocity_at_point(Vector::new(at.x as Real, at.y as Real, at.z as Real)));
+            // a ball at rest, or a sole closing in on it: once the ball has left the foot
+            // faster than the foot follows, the coarse step carries on
+            let approaching =
+                ball_v.norm() < BALL_AT_REST_M_S || (v - ball_v).dot(&(ball - at)) > 0.0;
+            (at - ball).norm() <= p.strike_distance_m
+                && v.norm() >= p.strike_sole_speed_m_s
+                && approaching
         });
         near_fast
             || self
