@@ -170,7 +170,7 @@ enum Command {
         /// Target f − f_opt.
         #[arg(long, default_value_t = 1e-8)]
         target: f64,
-        /// cmaes or pibb.
+        /// cmaes, cmaes-cholesky (CMA-ES with the Cholesky factorisation) or pibb.
         #[arg(long, default_value = "cmaes")]
         optimizer: String,
         /// IPOP restarts allowed after a run stops short of the target (CMA-ES).
@@ -524,10 +524,11 @@ fn main() -> Result<()> {
                 println!("{}", serde_json::to_string(&v)?);
             } else {
                 println!(
-                    "CMA-ES ask+tell, n = {dim}, λ = {}: {:.1} µs per iteration ({:.1} µs with 5× the eigendecomposition gap)",
+                    "CMA-ES ask+tell, n = {dim}, λ = {}: {:.1} µs per iteration ({:.1} µs with 5× the eigendecomposition gap, {:.1} µs with the Cholesky factorisation)",
                     v["lambda"],
                     v["ask_tell_us"].as_f64().unwrap_or(0.0),
-                    v["ask_tell_us_gap5"].as_f64().unwrap_or(0.0)
+                    v["ask_tell_us_gap5"].as_f64().unwrap_or(0.0),
+                    v["ask_tell_us_cholesky"].as_f64().unwrap_or(0.0)
                 );
                 if let Some(p) = v.get("parallel") {
                     println!("slow objective ({} ms): 1 thread {:.2} s, 2 threads {:.2} s, speed-up {:.2}×, identical results: {}",

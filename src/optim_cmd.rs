@@ -2,7 +2,7 @@
 
 use anyhow::{bail, Result};
 use nao_kick_optim::bbob::{BbobFunction, BbobInstance};
-use nao_kick_optim::cmaes::{CmaEs, CmaOptions, Restarts};
+use nao_kick_optim::cmaes::{CmaEs, CmaOptions, Decomposition, Restarts};
 use nao_kick_optim::seed::mix64;
 use serde_json::json;
 use std::time::Instant;
@@ -18,12 +18,17 @@ fn run_to_target(
     restarts: usize,
 ) -> Result<(Option<usize>, usize, usize)> {
     match optimizer {
-        "cmaes" => {
+        "cmaes" | "cmaes-cholesky" => {
             // IPOP restarts are only used when a run stops without reaching the target
             let opts = CmaOptions {
                 ftarget: Some(target),
                 max_fevals: Some(budget),
                 seed,
+                decomposition: if optimizer == "cmaes-cholesky" {
+                    Decomposition::Cholesky
+                } else {
+                    Decomposition::Eigen
+                },
                 ..Default::default()
             };
             let r = nao_kick_optim::cmaes::minimize(
@@ -66,7 +71,7 @@ fn run_to_target(
             }
             Ok((None, evals, 0))
         }
-        other => bail!("--optimizer must be cmaes or pibb, got `{other}`"),
+        other => bail!("--optimizer must be cmaes, cmaes-cholesky or pibb, got `{other}`"),
     }
 }
 
@@ -130,22 +135,24 @@ pub fn bbob(
     }))
 }
 
-/// Microseconds per ask+tell iteration on the sphere in `dim` dimensions (median of batches),
-/// with the default eigendecomposition gap and with `gap_factor` times it.
+/// Microseconds per ask+tell iteration on the sphere in `dim` dimensions (median of batches):
+/// the default (pycma's eigendecomposition and gap), 5× the gap, and the Cholesky factorisation
+/// at the default gap.
 pub fn bench_optim(dim: usize) -> Result<serde_json::Value> {
-    let default = ask_tell_us(dim, 1.0)?;
-    let lazy5 = ask_tell_us(dim, 5.0)?;
-    Ok(
-        json!({"dim": dim, "lambda": default.1, "ask_tell_us": default.0, "ask_tell_us_gap5": lazy5.0}),
-    )
+    let default = ask_tell_us(dim, 1.0, Decomposition::Eigen)?;
+    let lazy5 = ask_tell_us(dim, 5.0, Decomposition::Eigen)?;
+    let chol = ask_tell_us(dim, 1.0, Decomposition::Cholesky)?;
+    Ok(json!({"dim": dim, "lambda": default.1, "ask_tell_us": default.0,
+        "ask_tell_us_gap5": lazy5.0, "ask_tell_us_cholesky": chol.0}))
 }
 
-fn ask_tell_us(dim: usize, gap_factor: f64) -> Result<(f64, usize)> {
+fn ask_tell_us(dim: usize, gap_factor: f64, decomposition: Decomposition) -> Result<(f64, usize)> {
     if dim == 0 {
         bail!("--dim must be ≥ 1");
     }
     let opts = || CmaOptions {
         eigen_gap_factor: gap_factor,
+        decomposition,
         ..Default::default()
     };
     let mut batches = Vec::new();
@@ -346,7 +353,7 @@ pub fn bbob_run(o: BbobRun) -> Result<serde_json::Value> {
                         Some(path),
                     )?
                 }
-                other => bail!("--optimizer must be cmaes or pibb, got `{other}`"),
+                other => bail!("--optimizer must be cmaes, cmaes-cholesky or pibb, got `{other}`"),
             }
         }
         (other, _) => bail!("--optimizer must be cmaes or pibb, got `{other}`"),

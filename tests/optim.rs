@@ -2,7 +2,7 @@
 //! reproducibility, checkpoint/resume after SIGKILL, and bad input.
 
 use nao_kick_optim::bbob::{BbobFunction, BbobInstance};
-use nao_kick_optim::cmaes::{minimize, CmaEs, CmaOptions, Restarts};
+use nao_kick_optim::cmaes::{minimize, CmaEs, CmaOptions, Decomposition, Restarts};
 use nao_kick_optim::eval::Evaluator;
 use nao_kick_optim::pibb::{CovarianceUpdate, Pibb, PibbOptions};
 use nao_kick_optim::runner::{run, Checkpoint, RunLimits};
@@ -11,7 +11,13 @@ use std::process::Command;
 
 /// Median evaluations to f − f_opt ≤ 1e-8 over `runs` seeded instances, from the origin with
 /// σ0 = 2; IPOP restarts only where a run stops short (counted, and their evaluations included).
-fn median_evals(f: BbobFunction, n: usize, runs: usize, seed: u64) -> (f64, usize, usize) {
+fn median_evals(
+    f: BbobFunction,
+    n: usize,
+    runs: usize,
+    seed: u64,
+    decomposition: Decomposition,
+) -> (f64, usize, usize) {
     let mut evals = Vec::new();
     let mut restarted = 0;
     for r in 0..runs {
@@ -20,6 +26,7 @@ fn median_evals(f: BbobFunction, n: usize, runs: usize, seed: u64) -> (f64, usiz
             ftarget: Some(1e-8),
             max_fevals: Some(2_000_000),
             seed: mix64(seed + 1000 + r as u64),
+            decomposition,
             ..Default::default()
         };
         let res = minimize(
@@ -44,25 +51,37 @@ fn median_evals(f: BbobFunction, n: usize, runs: usize, seed: u64) -> (f64, usiz
     (evals[runs / 2], restarted, runs)
 }
 
+/// pycma 4.6.0 medians from shared/reference/values.md (COCO instances 1–5, x0 = 0, σ0 = 2).
+const PYCMA_MEDIANS: [(BbobFunction, usize, f64); 6] = [
+    (BbobFunction::Sphere, 10, 1393.0),
+    (BbobFunction::Sphere, 20, 2645.0),
+    (BbobFunction::Rosenbrock, 10, 5366.0),
+    (BbobFunction::Rosenbrock, 20, 17919.0),
+    (BbobFunction::Ellipsoid, 10, 4015.0),
+    (BbobFunction::Ellipsoid, 20, 13421.0),
+];
+
 #[test]
 fn cmaes_evaluation_counts_are_within_15_percent_of_pycma() {
-    // pycma 4.6.0 medians from shared/reference/values.md (COCO instances 1–5, x0 = 0, σ0 = 2)
-    let table = [
-        (BbobFunction::Sphere, 10, 1393.0),
-        (BbobFunction::Sphere, 20, 2645.0),
-        (BbobFunction::Rosenbrock, 10, 5366.0),
-        (BbobFunction::Rosenbrock, 20, 17919.0),
-        (BbobFunction::Ellipsoid, 10, 4015.0),
-        (BbobFunction::Ellipsoid, 20, 13421.0),
-    ];
+    check_against_pycma(Decomposition::Eigen);
+}
+
+/// The Cholesky factorisation samples the same distribution and whitens with L⁻¹: the search
+/// costs the same evaluations.
+#[test]
+fn cmaes_with_the_cholesky_factorisation_is_within_15_percent_of_pycma() {
+    check_against_pycma(Decomposition::Cholesky);
+}
+
+fn check_against_pycma(decomposition: Decomposition) {
     let mut restarted_total = 0;
-    for (f, n, pycma) in table {
-        let (median, restarted, runs) = median_evals(f, n, 9, 1);
+    for (f, n, pycma) in PYCMA_MEDIANS {
+        let (median, restarted, runs) = median_evals(f, n, 9, 1, decomposition);
         restarted_total += restarted;
         let ratio = median / pycma;
         assert!(
             (0.85..=1.15).contains(&ratio),
-            "{f:?} {n}D: median {median} vs pycma {pycma} ({ratio:.3})"
+            "{decomposition:?} {f:?} {n}D: median {median} vs pycma {pycma} ({ratio:.3})"
         );
         // Rosenbrock's local optimum catches a default-population run now and then (pycma's own
         // rate is of the same order); the other functions never need a restart

@@ -21,6 +21,10 @@
 //!   `CmaOptions::eigen_gap_factor` (1 by default). A larger factor is cheaper for large n but
 //!   changes the search: with 5× the gap, 8 of 60 Rosenbrock-10D runs end in the local optimum
 //!   instead of 1 of 60 (pycma: 1 of 60).
+//! - `CmaOptions::decomposition = Decomposition::Cholesky` (not pycma's; opt-in) factors C = L Lᵀ
+//!   at the same lazy gap instead, samples L z and whitens the σ path with L⁻¹ (Krause, Arbonès &
+//!   Igel, NIPS 2016). Cheaper for large n; same evaluation counts on the BBOB tests, a slightly
+//!   higher rate of Rosenbrock's local optimum (README).
 //! - Bounds are handled by pycma's default, a transformation into the box (`BoundTransform`):
 //!   the search runs unbounded and each candidate is mapped into [lb, ub] by a periodic,
 //!   piecewise quadratic/linear map (see [`BoxTransform`]).
@@ -238,6 +242,9 @@ pub struct CmaOptions {
     pub nan_policy: NanPolicy,
     /// Multiplier of the lazy eigendecomposition gap (1 = pycma's).
     pub eigen_gap_factor: f64,
+    /// How C is factored for sampling and for the σ path (pycma's eigendecomposition by default).
+    #[serde(default)]
+    pub decomposition: Decomposition,
     /// RNG seed.
     pub seed: u64,
 }
@@ -255,11 +262,36 @@ impl Default for CmaOptions {
             ftarget: None,
             nan_policy: NanPolicy::Error,
             eigen_gap_factor: 1.0,
+            decomposition: Decomposition::Eigen,
             seed: 1,
         }
     }
 }
 
+/// How the covariance matrix is factored, at the same lazy gap either way.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Decomposition {
+    /// pycma's: C = B D² Bᵀ; samples B D z, and C^{-1/2} = B D⁻¹ Bᵀ whitens the σ path.
+    #[default]
+    Eigen,
+    /// C = L Lᵀ (Cholesky): samples L z, and L⁻¹ whitens the σ path in place of C^{-1/2}
+    /// (Krause, Arbonès & Igel, NIPS 2016, show the search behaves the same). L⁻¹y and C^{-1/2}y
+    /// have the same norm, so the negative weights' rescaling and h_σ are unchanged; the samples
+    /// have the same distribution, not the same values. The factorisation costs about a sixth of
+    /// an eigendecomposition (n³/3 flops). The condition number for the stopping test comes from
+    /// the eigenvalues alone, every [`CONDITION_EVERY`]-th factorisation; a C that is not
+    /// numerically positive definite is repaired as in the eigen mode (eigenvalues floored).
+    Cholesky,
+}
+
+/// In the Cholesky mode, the eigenvalues (for the condition number) are recomputed at every
+/// this-many-th factorisation.
+pub const CONDITION_EVERY: usize = 25;
+
+fn one() -> f64 {
+    1.0
+}
 /// Why a run stopped.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -310,6 +342,12 @@ pub struct CmaEs {
     generation: usize,
     evaluations: usize,
     eigen_evals: usize,
+    /// Condition number of C at the last factorisation (eigenvalue ratio).
+    #[serde(default = "one")]
+    condition: f64,
+    /// Factorisations done (the Cholesky mode's condition schedule).
+    #[serde(default)]
+    factorisations: usize,
     pending: Option<Vec<DVector<f64>>>,
     pending_z: Option<DMatrix<f64>>,
     transform: Option<BoxTransform>,
@@ -389,6 +427,8 @@ impl CmaEs {
             generation: 0,
             evaluations: 0,
             eigen_evals: 0,
+            condition: 1.0,
+            factorisations: 0,
             pending: None,
             pending_z: None,
             transform,
@@ -496,7 +536,11 @@ impl CmaEs {
         for (col, &i) in order.iter().enumerate() {
             bty.set_column(col, &z_all.column(i));
         }
-        let c_inv_sqrt_yw = &self.b * (&bty * &w_pos);
+        // whitened weighted step: C^{-1/2} y_w = B z_w, or L⁻¹ y_w = z_w in the Cholesky mode
+        let c_inv_sqrt_yw = match self.options.decomposition {
+            Decomposition::Eigen => &self.b * (&bty * &w_pos),
+            Decomposition::Cholesky => &bty * &w_pos,
+        };
         let cs = p.c_sigma;
         self.p_sigma =
             &self.p_sigma * (1.0 - cs) + c_inv_sqrt_yw * (cs * (2.0 - cs) * p.mu_eff).sqrt();
@@ -535,7 +579,7 @@ impl CmaEs {
             )));
         }
         self.generation += 1;
-        // lazy eigendecomposition
+        // lazy eigendecomposition (or Cholesky factorisation)
         let gap_iterations = self.options.eigen_gap_factor / ((p.c1 + p.c_mu) * n * 10.0);
         let iterations_since = (self.evaluations - self.eigen_evals) / p.lambda;
         if iterations_since as f64 >= gap_iterations {
@@ -560,6 +604,45 @@ impl CmaEs {
             )));
         }
         self.cov = (&self.cov + self.cov.transpose()) * 0.5;
+        self.factorisations += 1;
+        self.eigen_evals = self.evaluations;
+        if self.options.decomposition == Decomposition::Cholesky {
+            if (self.factorisations - 1) % CONDITION_EVERY == 0 {
+                let vals = self.cov.clone().symmetric_eigenvalues();
+                let (min, max) = (vals.min(), vals.max());
+                if !min.is_finite() || !max.is_finite() {
+                    return Err(OptimError::Numerical(
+                        "covariance eigenvalues are not finite".into(),
+                    ));
+                }
+                self.condition = max / min.max(max * 1e-20);
+            }
+            if let Some(ch) = self.cov.clone().cholesky() {
+                self.b = ch.l();
+                self.d = DVector::from_element(self.params.n, 1.0);
+                return Ok(());
+            }
+            // not numerically positive definite: floor the eigenvalues, then factor again
+            let (vectors, vals) = self.floored_eigen()?;
+            self.cov = &vectors * DMatrix::from_diagonal(&vals) * vectors.transpose();
+            self.condition = vals.max() / vals.min();
+            let ch = self.cov.clone().cholesky().ok_or_else(|| {
+                OptimError::Numerical("covariance has no Cholesky factor after repair".into())
+            })?;
+            self.b = ch.l();
+            self.d = DVector::from_element(self.params.n, 1.0);
+            return Ok(());
+        }
+        let (vectors, vals) = self.floored_eigen()?;
+        self.b = vectors;
+        self.d = vals.map(f64::sqrt);
+        self.condition = (self.d.max() / self.d.min()).powi(2);
+        Ok(())
+    }
+
+    /// Eigenvectors and eigenvalues of C, the eigenvalues floored at max·1e-20 (C itself is
+    /// rebuilt from them when the floor was hit, so that it stays numerically positive definite).
+    fn floored_eigen(&mut self) -> Result<(DMatrix<f64>, DVector<f64>)> {
         let eig = self.cov.clone().symmetric_eigen();
         let min = eig.eigenvalues.min();
         if !min.is_finite() || eig.eigenvalues.iter().any(|v| !v.is_finite()) {
@@ -568,17 +651,13 @@ impl CmaEs {
             ));
         }
         let max = eig.eigenvalues.max();
-        // keep C numerically positive definite: floor the eigenvalues at max·1e-20
         let floor = max * 1e-20;
         let vals = eig.eigenvalues.map(|v| v.max(floor));
         if min < floor {
             self.cov =
                 &eig.eigenvectors * DMatrix::from_diagonal(&vals) * eig.eigenvectors.transpose();
         }
-        self.b = eig.eigenvectors;
-        self.d = vals.map(f64::sqrt);
-        self.eigen_evals = self.evaluations;
-        Ok(())
+        Ok((eig.eigenvectors, vals))
     }
 
     fn check_stop(&self) -> Option<StopReason> {
@@ -615,9 +694,7 @@ impl CmaEs {
         if sd_max < self.options.tolx && pc_max < self.options.tolx {
             return Some(StopReason::Tolx);
         }
-        let dmax = self.d.max();
-        let dmin = self.d.min();
-        if dmin > 0.0 && (dmax / dmin).powi(2) > self.options.tol_condition {
+        if self.condition() > self.options.tol_condition {
             return Some(StopReason::ConditionCov);
         }
         // stagnation (pycma's tolstagnation): the median of the last 20 % of the best and median
@@ -674,7 +751,10 @@ impl CmaEs {
 
     /// Condition number of C.
     pub fn condition(&self) -> f64 {
-        (self.d.max() / self.d.min()).powi(2)
+        match self.options.decomposition {
+            Decomposition::Eigen => (self.d.max() / self.d.min()).powi(2),
+            Decomposition::Cholesky => self.condition,
+        }
     }
 }
 
@@ -909,6 +989,56 @@ mod tests {
         es.tell(&v).unwrap();
         assert_eq!(es.nan_count, 1);
         assert!(es.best().1.is_finite());
+    }
+
+    /// On an ill-conditioned quadratic the Cholesky mode's factor reproduces C, its condition
+    /// number is the eigenvalue ratio, and a run serialised mid-way continues identically.
+    #[test]
+    fn the_cholesky_factor_reproduces_c_and_a_restored_run_continues_identically() {
+        let f = |x: &[f64]| -> f64 {
+            x.iter()
+                .enumerate()
+                .map(|(i, v)| 10f64.powf(3.0 * i as f64 / 7.0) * v * v)
+                .sum()
+        };
+        let opts = CmaOptions {
+            decomposition: Decomposition::Cholesky,
+            seed: 3,
+            ..Default::default()
+        };
+        let mut es = CmaEs::new(&[1.0; 8], 0.5, opts).unwrap();
+        let step = |es: &mut CmaEs| {
+            let xs = es.ask();
+            let v: Vec<f64> = xs.iter().map(|x| f(x)).collect();
+            es.tell(&v).unwrap();
+        };
+        for _ in 0..60 {
+            step(&mut es);
+        }
+        // L is the factor of C at the last factorisation: refactor now and compare
+        es.update_eigen().unwrap();
+        let llt = &es.b * es.b.transpose();
+        let err = (&llt - &es.cov).amax() / es.cov.amax();
+        assert!(err < 1e-12, "L Lᵀ differs from C by {err:e} (relative)");
+        assert!(es.b.upper_triangle().iter().enumerate().all(|(k, v)| {
+            let (i, j) = (k % 8, k / 8);
+            i == j || *v == 0.0
+        }));
+        let vals = es.cov.clone().symmetric_eigenvalues();
+        let cond = vals.max() / vals.min();
+        // the condition is refreshed every CONDITION_EVERY factorisations: force one
+        es.factorisations = 0;
+        es.update_eigen().unwrap();
+        assert!((es.condition() / cond - 1.0).abs() < 1e-9, "{} vs {cond}", es.condition());
+        assert!(es.condition() > 10.0, "the run has learnt the scaling");
+        let saved = serde_json::to_string(&es).unwrap();
+        let mut copy: CmaEs = serde_json::from_str(&saved).unwrap();
+        for _ in 0..40 {
+            step(&mut es);
+            step(&mut copy);
+        }
+        assert_eq!(es.best().1.to_bits(), copy.best().1.to_bits());
+        assert_eq!(es.mean(), copy.mean());
     }
 
     #[test]
