@@ -607,7 +607,7 @@ impl CmaEs {
         self.factorisations += 1;
         self.eigen_evals = self.evaluations;
         if self.options.decomposition == Decomposition::Cholesky {
-            if (self.factorisations - 1) % CONDITION_EVERY == 0 {
+            if (self.factorisations - 1).is_multiple_of(CONDITION_EVERY) {
                 let vals = self.cov.clone().symmetric_eigenvalues();
                 let (min, max) = (vals.min(), vals.max());
                 if !min.is_finite() || !max.is_finite() {
