@@ -142,8 +142,10 @@ pub fn bench_optim(dim: usize) -> Result<serde_json::Value> {
     let default = ask_tell_us(dim, 1.0, Decomposition::Eigen)?;
     let lazy5 = ask_tell_us(dim, 5.0, Decomposition::Eigen)?;
     let chol = ask_tell_us(dim, 1.0, Decomposition::Cholesky)?;
-    Ok(json!({"dim": dim, "lambda": default.1, "ask_tell_us": default.0,
-        "ask_tell_us_gap5": lazy5.0, "ask_tell_us_cholesky": chol.0}))
+    Ok(
+        json!({"dim": dim, "lambda": default.1, "ask_tell_us": default.0,
+        "ask_tell_us_gap5": lazy5.0, "ask_tell_us_cholesky": chol.0}),
+    )
 }
 
 fn ask_tell_us(dim: usize, gap_factor: f64, decomposition: Decomposition) -> Result<(f64, usize)> {

@@ -310,8 +310,15 @@ fn the_strike_step_ends_when_the_kicked_ball_moves_away_from_the_foot() {
     let traj = forward_kick();
     let stand = *w.stand_pose();
     let q0 = w.sensors().joint_angles;
-    let mut engine =
-        KickEngine::new(&kin, &traj, Side::Right, &stand, &q0, KickSettings::default()).unwrap();
+    let mut engine = KickEngine::new(
+        &kin,
+        &traj,
+        Side::Right,
+        &stand,
+        &q0,
+        KickSettings::default(),
+    )
+    .unwrap();
     let ball0 = w.ball_position();
     let mut cmd = stand;
     // (fine steps this cycle, ball moving, ball–sole distance growing)
@@ -341,7 +348,10 @@ fn the_strike_step_ends_when_the_kicked_ball_moves_away_from_the_foot() {
         .position(|c| c.1 && c.2)
         .expect("the ball is kicked away");
     let after: u64 = cycles[leaving + 1..].iter().map(|c| c.0).sum();
-    assert!(before >= 3 * 20, "only {before} fine steps before the contact");
+    assert!(
+        before >= 3 * 20,
+        "only {before} fine steps before the contact"
+    );
     assert!(
         after <= 2 * 20,
         "{after} fine steps after the ball left the foot (cycle {leaving} of {})",

@@ -292,6 +292,7 @@ pub const CONDITION_EVERY: usize = 25;
 fn one() -> f64 {
     1.0
 }
+
 /// Why a run stopped.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -583,7 +584,7 @@ impl CmaEs {
         let gap_iterations = self.options.eigen_gap_factor / ((p.c1 + p.c_mu) * n * 10.0);
         let iterations_since = (self.evaluations - self.eigen_evals) / p.lambda;
         if iterations_since as f64 >= gap_iterations {
-            self.update_eigen()?;
+            self.update_factorisation()?;
         }
         // bookkeeping for the stopping criteria
         let mut sorted = f.clone();
@@ -596,7 +597,7 @@ impl CmaEs {
     }
 
     #[inline(never)]
-    fn update_eigen(&mut self) -> Result<()> {
+    fn update_factorisation(&mut self) -> Result<()> {
         if self.cov.iter().any(|v| !v.is_finite()) {
             return Err(OptimError::Numerical(format!(
                 "covariance is not finite at generation {}",
@@ -617,18 +618,20 @@ impl CmaEs {
                 }
                 self.condition = max / min.max(max * 1e-20);
             }
-            if let Some(ch) = self.cov.clone().cholesky() {
-                self.b = ch.l();
-                self.d = DVector::from_element(self.params.n, 1.0);
-                return Ok(());
-            }
-            // not numerically positive definite: floor the eigenvalues, then factor again
-            let (vectors, vals) = self.floored_eigen()?;
-            self.cov = &vectors * DMatrix::from_diagonal(&vals) * vectors.transpose();
-            self.condition = vals.max() / vals.min();
-            let ch = self.cov.clone().cholesky().ok_or_else(|| {
-                OptimError::Numerical("covariance has no Cholesky factor after repair".into())
-            })?;
+            let ch = match self.cov.clone().cholesky() {
+                Some(ch) => ch,
+                None => {
+                    // not numerically positive definite: floor the eigenvalues, factor again
+                    let (vectors, vals) = self.floored_eigen()?;
+                    self.cov = &vectors * DMatrix::from_diagonal(&vals) * vectors.transpose();
+                    self.condition = vals.max() / vals.min();
+                    self.cov.clone().cholesky().ok_or_else(|| {
+                        OptimError::Numerical(
+                            "covariance has no Cholesky factor after repair".into(),
+                        )
+                    })?
+                }
+            };
             self.b = ch.l();
             self.d = DVector::from_element(self.params.n, 1.0);
             return Ok(());
@@ -751,10 +754,7 @@ impl CmaEs {
 
     /// Condition number of C.
     pub fn condition(&self) -> f64 {
-        match self.options.decomposition {
-            Decomposition::Eigen => (self.d.max() / self.d.min()).powi(2),
-            Decomposition::Cholesky => self.condition,
-        }
+        self.condition
     }
 }
 
@@ -1016,7 +1016,7 @@ mod tests {
             step(&mut es);
         }
         // L is the factor of C at the last factorisation: refactor now and compare
-        es.update_eigen().unwrap();
+        es.update_factorisation().unwrap();
         let llt = &es.b * es.b.transpose();
         let err = (&llt - &es.cov).amax() / es.cov.amax();
         assert!(err < 1e-12, "L Lᵀ differs from C by {err:e} (relative)");
@@ -1028,8 +1028,12 @@ mod tests {
         let cond = vals.max() / vals.min();
         // the condition is refreshed every CONDITION_EVERY factorisations: force one
         es.factorisations = 0;
-        es.update_eigen().unwrap();
-        assert!((es.condition() / cond - 1.0).abs() < 1e-9, "{} vs {cond}", es.condition());
+        es.update_factorisation().unwrap();
+        assert!(
+            (es.condition() / cond - 1.0).abs() < 1e-9,
+            "{} vs {cond}",
+            es.condition()
+        );
         assert!(es.condition() > 10.0, "the run has learnt the scaling");
         let saved = serde_json::to_string(&es).unwrap();
         let mut copy: CmaEs = serde_json::from_str(&saved).unwrap();

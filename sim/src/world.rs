@@ -461,12 +461,7 @@ impl World {
 
     /// Simulated time, s.
     pub fn time(&self) -> f64 {
-        let p = &self.cfg.physics;
-        let coarse = (self.step_index - self.fine_steps) as f64 * p.dt_s;
-        match p.strike_dt_s {
-            Some(fine) if self.fine_steps > 0 => coarse + self.fine_steps as f64 * fine,
-            _ => coarse,
-        }
+        self.clock_us as f64 / 1e6
     }
 
     /// Physics steps taken at the strike's finer step since the last reset.
@@ -487,7 +482,8 @@ impl World {
         let near_fast = (0..2).any(|i| {
             let body = &self.sets.bodies[self.robot.feet[i]];
             let at = soles[i].translation.vector;
-            let v = v3(body.velocity_at_point(Vector::new(at.x as Real, at.y as Real, at.z as Real)));
+            let v =
+                v3(body.velocity_at_point(Vector::new(at.x as Real, at.y as Real, at.z as Real)));
             // a ball at rest, or a sole closing in on it: once the ball has left the foot
             // faster than the foot follows, the coarse step carries on
             let approaching =
