@@ -63,7 +63,7 @@ fn series(
             &kin,
             kick.as_ref(),
             side,
-            KickSettings::default(),
+            KickSettings::for_world(cfg),
             10.0,
             None,
         )

@@ -322,7 +322,7 @@ fn run_group(
                     kin,
                     traj.as_ref(),
                     side,
-                    KickSettings::default(),
+                    KickSettings::for_world(world.config()),
                     10.0,
                     None,
                 )?;

@@ -122,6 +122,24 @@ pub fn place_trial(
     Ok((dx, dy))
 }
 
+/// RMS over the trials of the shadow motor model's angle error per leg joint, degrees (the
+/// joints where the model departs from the simulated motors; empty without shadow estimators).
+fn model_angle_rms_deg(outcomes: &[KickOutcome]) -> serde_json::Map<String, serde_json::Value> {
+    let mut sum: std::collections::BTreeMap<&str, (f64, usize)> = Default::default();
+    for o in outcomes {
+        for (j, v) in &o.model_angle_rms_rad {
+            if v.is_finite() {
+                let e = sum.entry(j.as_str()).or_default();
+                e.0 += v * v;
+                e.1 += 1;
+            }
+        }
+    }
+    sum.into_iter()
+        .map(|(j, (s, n))| (j.to_string(), json!((s / n as f64).sqrt().to_degrees())))
+        .collect()
+}
+
 /// Parses `--leg`.
 pub fn parse_leg(leg: &str) -> Result<Side> {
     match leg {
@@ -150,7 +168,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
             balance: !a.no_balance,
             compare_estimators: true,
             compare_motors: a.motors.clone().unwrap_or_default(),
-            ..Default::default()
+            ..KickSettings::for_world(cfg)
         };
         let mut trace = String::new();
         let o = run_kick(
@@ -216,6 +234,7 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
         "zmp_estimate_rms_measured_m": mean(&|o: &KickOutcome| o.zmp_estimate_rms_measured_m),
         "com_estimate_rms_model_m": mean(&|o: &KickOutcome| o.com_estimate_rms_m[0]),
         "com_estimate_rms_measured_m": mean(&|o: &KickOutcome| o.com_estimate_rms_m[1]),
+        "model_angle_rms_deg": model_angle_rms_deg(&outcomes),
         "balance": !a.no_balance,
         "dmp": a.dmp,
         "leg": a.leg,

@@ -53,6 +53,7 @@ fn the_fit_recovers_a_known_second_order_model_from_noisy_quantised_steps() {
         k: 1.0,
         v_max_rad_s: 3.0,
         delay_s: 0.03,
+        compliance_rad_per_nm: 0.0,
     };
     let disc = Discretisation::default();
     let mut rng = ChaCha8Rng::seed_from_u64(11);

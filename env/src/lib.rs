@@ -368,12 +368,13 @@ impl KickEnv {
         let (outcome, blow_up, activations) = match DmpKick::with_context(file, context) {
             Ok(kick) => {
                 self.place(self.seed);
+                let settings = KickSettings::for_world(self.world.config());
                 match run_kick(
                     &mut self.world,
                     &self.kin,
                     &kick,
                     self.cfg.leg,
-                    KickSettings::default(),
+                    settings,
                     self.cfg.max_roll_s,
                     None,
                 ) {

@@ -195,9 +195,40 @@ pub struct WorldConfig {
     pub ball: BallConfig,
     /// Turf.
     pub turf: TurfConfig,
+    /// The ZMP estimator of the kick engine (absent: the defaults below).
+    #[serde(default)]
+    pub estimator: EstimatorConfig,
     /// Where the config came from (not part of the file).
     #[serde(skip)]
     pub source: ConfigSource,
+}
+
+/// Settings of the ZMP estimator (eq. 3–4 of the paper; `balance::zmp`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EstimatorConfig {
+    /// Tilt-correction gains P = (x from pitch, y from roll), m/rad: the COM estimate moves by
+    /// P·(γ − φ), γ the expected and φ the IMU's torso orientation. The paper's (30, −30) is in
+    /// mm/rad; here (0.030, −0.030).
+    pub tilt_gain_m_per_rad: [f64; 2],
+    /// γ from the estimator's own joint angles (forward kinematics, support sole flat) instead of
+    /// an upright torso.
+    #[serde(default)]
+    pub expected_from_kinematics: bool,
+    /// COM acceleration from the second difference of the estimated COM instead of the IMU's
+    /// torso acceleration.
+    #[serde(default)]
+    pub com_accel_from_kinematics: bool,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        EstimatorConfig {
+            tilt_gain_m_per_rad: [0.030, -0.030],
+            expected_from_kinematics: false,
+            com_accel_from_kinematics: false,
+        }
+    }
 }
 
 /// Where a config was read from, to resolve relative paths and name it in errors.
@@ -340,6 +371,14 @@ impl WorldConfig {
             }
             Ok(())
         };
+        for (i, g) in self.estimator.tilt_gain_m_per_rad.iter().enumerate() {
+            if !g.is_finite() {
+                return Err(bad(
+                    &format!("estimator.tilt_gain_m_per_rad[{i}]"),
+                    format!("must be a finite number, got {g}"),
+                ));
+            }
+        }
         let p = &self.physics;
         positive("physics.dt_s", p.dt_s)?;
         positive("physics.control_dt_s", p.control_dt_s)?;
@@ -517,6 +556,29 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("actuator.default.delay.delay_s"), "{err}");
+    }
+
+    #[test]
+    fn a_non_finite_tilt_gain_is_named_and_a_file_without_estimator_section_loads() {
+        let text = DEFAULT_WORLD_TOML.replacen(
+            "tilt_gain_m_per_rad = [0.030, -0.030]",
+            "tilt_gain_m_per_rad = [inf, -0.030]",
+            1,
+        );
+        let err = WorldConfig::from_toml_str(&text, ConfigSource::default())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("estimator.tilt_gain_m_per_rad[0]"), "{err}");
+        // world files from before the [estimator] section keep working, with its defaults
+        let start = DEFAULT_WORLD_TOML.find("[estimator]").unwrap();
+        let end = DEFAULT_WORLD_TOML.find("[imu]").unwrap();
+        let text = format!(
+            "{}{}",
+            &DEFAULT_WORLD_TOML[..start],
+            &DEFAULT_WORLD_TOML[end..]
+        );
+        let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
+        assert_eq!(cfg.estimator, EstimatorConfig::default());
     }
 
     #[test]

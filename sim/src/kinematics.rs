@@ -21,7 +21,8 @@ pub enum Side {
 }
 
 impl Side {
-    fn joints(self) -> [Joint; 6] {
+    /// The six joints of this leg, hip yaw-pitch to ankle roll.
+    pub fn joints(self) -> [Joint; 6] {
         match self {
             Side::Left => Joint::LEFT_LEG,
             Side::Right => Joint::RIGHT_LEG,
@@ -192,6 +193,58 @@ impl Kinematics {
         sum / self.mass
     }
 
+    /// Static load torques on the joints of one leg that stands on the ground, in the torso
+    /// frame at angles `q`: for each of the leg's six joints (hip yaw-pitch to ankle roll), the
+    /// moment about its axis of everything distal to it — the ground reaction `force` acting at
+    /// `point` plus the weight of the links below the joint under `gravity` (an acceleration,
+    /// pointing down) — N·m. A position servo holding the joint must supply the opposite torque,
+    /// so a servo of stiffness k deflects the joint by +torque/k.
+    pub fn leg_load_torques(
+        &self,
+        q: &JointArray,
+        side: Side,
+        point: &Point3<f64>,
+        force: &Vector3<f64>,
+        gravity: &Vector3<f64>,
+    ) -> [f64; 6] {
+        let poses = self.link_poses(q);
+        let mut out = [0.0; 6];
+        for (k, j) in side.joints().iter().enumerate() {
+            let Some(li) = self.links.iter().position(|l| l.joint == Some(*j)) else {
+                continue;
+            };
+            let o = Point3::from(poses[li].translation.vector);
+            let axis = poses[li].rotation * self.links[li].axis.into_inner();
+            let mut m = (point - o).cross(force);
+            for (d, l) in self.links.iter().enumerate() {
+                if self.descends_from(d, li) {
+                    let c = poses[d] * Point3::from(l.com);
+                    m += (c - o).cross(&(gravity * l.mass));
+                }
+            }
+            out[k] = axis.dot(&m);
+        }
+        out
+    }
+
+    /// Whether link `d` is `a` or one of its descendants.
+    fn descends_from(&self, mut d: usize, a: usize) -> bool {
+        loop {
+            if d == a {
+                return true;
+            }
+            match self.links[d].parent {
+                Some(p) => d = p,
+                None => return false,
+            }
+        }
+    }
+
+    /// The joint limits, rad.
+    pub fn limits(&self, j: Joint) -> (f64, f64) {
+        self.limits[j.index()]
+    }
+
     /// Total mass, kg.
     pub fn mass(&self) -> f64 {
         self.mass
@@ -331,6 +384,52 @@ mod tests {
         cfg.robot.model = ModelKind::Full;
         let (text, file) = cfg.urdf_text().unwrap();
         Kinematics::new(&RobotDescription::parse(&text, &file, &cfg).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn the_leg_load_torques_are_the_virtual_work_of_the_ground_reaction_and_the_weights() {
+        // τ_j = F·∂p/∂q_j + Σ m_l g·∂c_l/∂q_j with the torso as the base: checked by central
+        // differences of forward kinematics, independently of the cross-product formula
+        let k = kin();
+        let mut q = [0.0; NUM_JOINTS];
+        for (j, v) in [
+            (Joint::LHipPitch, -0.45),
+            (Joint::LKneePitch, 0.9),
+            (Joint::LAnklePitch, -0.42),
+            (Joint::LHipRoll, 0.05),
+            (Joint::LAnkleRoll, -0.04),
+            (Joint::LHipYawPitch, -0.1),
+        ] {
+            q[j.index()] = v;
+        }
+        let side = Side::Left;
+        let foot = k.ankle_pose(&q, side);
+        // a ground point 40 mm ahead and 10 mm inside of the ankle, fixed to the foot
+        let local = Point3::new(0.04, -0.01, -0.045);
+        let point = foot * local;
+        let force = Vector3::new(3.0, -1.5, 52.0);
+        let gravity = Vector3::new(0.4, -0.2, -9.8);
+        let tau = k.leg_load_torques(&q, side, &point, &force, &gravity);
+        let eps = 1e-6;
+        for (i, j) in side.joints().iter().enumerate() {
+            let at = |d: f64| {
+                let mut qq = q;
+                qq[j.index()] += d;
+                let p = k.ankle_pose(&qq, side) * local;
+                force.dot(&p.coords) + k.mass() * gravity.dot(&k.com(&qq))
+            };
+            let fd = (at(eps) - at(-eps)) / (2.0 * eps);
+            // central differences of smooth FK: error O(ε²) plus rounding ~1e-9
+            assert!(
+                (tau[i] - fd).abs() < 1e-6,
+                "{}: {} vs finite difference {}",
+                j.name(),
+                tau[i],
+                fd
+            );
+        }
+        // and the loads are not trivially zero: the ankle pitch carries most of the weight's lever
+        assert!(tau[4].abs() > 1.0, "{tau:?}");
     }
 
     #[test]

@@ -12,7 +12,7 @@
 use crate::joints::{Joint, JointArray};
 use crate::kinematics::{Kinematics, Side};
 use crate::motor::model::{advance, MotorParams, MotorState};
-use nalgebra::{Isometry3, Point3, Vector2, Vector3};
+use nalgebra::{Point3, Vector2, Vector3};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -26,14 +26,41 @@ pub struct ZmpEstimatorConfig {
     pub use_motor_model: bool,
     /// Gravity, m/s².
     pub gravity_m_s2: f64,
+    /// Take the expected torso orientation γ from the estimator's own joint angles (forward
+    /// kinematics with the support sole flat), plus the caller's expected orientation, rather
+    /// than the caller's alone.
+    #[serde(default)]
+    pub expected_from_kinematics: bool,
+    /// Take the COM acceleration from the second difference of the estimated COM (forward
+    /// kinematics, support sole fixed) instead of the IMU's torso acceleration.
+    #[serde(default)]
+    pub com_accel_from_kinematics: bool,
 }
 
 impl Default for ZmpEstimatorConfig {
     fn default() -> Self {
+        let e = crate::config::EstimatorConfig::default();
         ZmpEstimatorConfig {
-            tilt_gain_m_per_rad: [0.030, -0.030],
+            tilt_gain_m_per_rad: e.tilt_gain_m_per_rad,
             use_motor_model: true,
             gravity_m_s2: 9.81,
+            expected_from_kinematics: e.expected_from_kinematics,
+            com_accel_from_kinematics: e.com_accel_from_kinematics,
+        }
+    }
+}
+
+impl ZmpEstimatorConfig {
+    /// The estimator a world config asks for (its `[estimator]` section and gravity), using the
+    /// motor model.
+    pub fn from_world(cfg: &crate::WorldConfig) -> Self {
+        let e = &cfg.estimator;
+        ZmpEstimatorConfig {
+            tilt_gain_m_per_rad: e.tilt_gain_m_per_rad,
+            use_motor_model: true,
+            gravity_m_s2: cfg.physics.gravity_m_s2,
+            expected_from_kinematics: e.expected_from_kinematics,
+            com_accel_from_kinematics: e.com_accel_from_kinematics,
         }
     }
 }
@@ -50,6 +77,8 @@ pub struct ZmpEstimator {
     pub com: Vector3<f64>,
     /// Last ZMP estimate (support frame), m.
     pub zmp: Vector2<f64>,
+    /// The last two COM estimates before the tilt correction (support frame), newest first.
+    history: Vec<Vector3<f64>>,
 }
 
 impl ZmpEstimator {
@@ -78,6 +107,7 @@ impl ZmpEstimator {
             angles: *q0,
             com: Vector3::zeros(),
             zmp: Vector2::zeros(),
+            history: Vec::new(),
         }
     }
 
@@ -111,17 +141,66 @@ impl ZmpEstimator {
                 self.angles[j.index()] = s.y;
             }
         }
-        let com_torso = kin.com(&self.angles);
-        let ankle = kin.ankle_pose(&self.angles, support);
+        let g = self.cfg.gravity_m_s2;
         // support frame: the support ankle, assumed flat on the ground
-        let torso_in_support: Isometry3<f64> = ankle.inverse();
-        let mut c = torso_in_support * Point3::from(com_torso);
-        c.x += self.cfg.tilt_gain_m_per_rad[0] * (expected_roll_pitch.1 - torso_roll_pitch.1);
-        c.y += self.cfg.tilt_gain_m_per_rad[1] * (expected_roll_pitch.0 - torso_roll_pitch.0);
+        let com_in_support = |q: &JointArray| {
+            let ankle = kin.ankle_pose(q, support);
+            (ankle, ankle.inverse() * Point3::from(kin.com(q)))
+        };
+        let (mut ankle, mut c) = com_in_support(&self.angles);
+        if self.cfg.use_motor_model && self.params.values().any(|p| p.compliance_rad_per_nm != 0.0)
+        {
+            // the support leg's servos give way under the ground reaction: the whole weight
+            // plus the measured acceleration, acting at the ZMP of the uncorrected angles
+            let k = (c.z + kin_foot_height()) / g;
+            let p = Point3::new(
+                c.x - k * torso_accel_world.x,
+                c.y - k * torso_accel_world.y,
+                -kin_foot_height(),
+            );
+            let m = kin.mass();
+            let force = ankle.rotation
+                * Vector3::new(
+                    m * torso_accel_world.x,
+                    m * torso_accel_world.y,
+                    m * (g + torso_accel_world.z),
+                );
+            let gravity = ankle.rotation * Vector3::new(0.0, 0.0, -g);
+            let tau = kin.leg_load_torques(&self.angles, support, &(ankle * p), &force, &gravity);
+            for (j, t) in support.joints().iter().zip(tau) {
+                if let Some(mp) = self.params.get(j) {
+                    let (lo, hi) = kin.limits(*j);
+                    let a = &mut self.angles[j.index()];
+                    *a = (*a + mp.compliance_rad_per_nm * t).clamp(lo, hi);
+                }
+            }
+            (ankle, c) = com_in_support(&self.angles);
+        }
+        // the torso orientation the angles imply with the support sole flat (γ), or upright
+        let expected = if self.cfg.expected_from_kinematics {
+            let (r, p, _) = ankle.inverse().rotation.euler_angles();
+            (r + expected_roll_pitch.0, p + expected_roll_pitch.1)
+        } else {
+            expected_roll_pitch
+        };
+        let accel = if self.cfg.com_accel_from_kinematics {
+            let a = if self.history.len() == 2 {
+                (c.coords - 2.0 * self.history[0] + self.history[1]) / (0.01 * 0.01)
+            } else {
+                Vector3::zeros()
+            };
+            self.history.insert(0, c.coords);
+            self.history.truncate(2);
+            a
+        } else {
+            *torso_accel_world
+        };
+        c.x += self.cfg.tilt_gain_m_per_rad[0] * (expected.1 - torso_roll_pitch.1);
+        c.y += self.cfg.tilt_gain_m_per_rad[1] * (expected.0 - torso_roll_pitch.0);
         self.com = c.coords;
         let h = c.z + kin_foot_height();
-        let k = h / self.cfg.gravity_m_s2;
-        self.zmp = Vector2::new(c.x - k * torso_accel_world.x, c.y - k * torso_accel_world.y);
+        let k = h / g;
+        self.zmp = Vector2::new(c.x - k * accel.x, c.y - k * accel.y);
         self.zmp
     }
 }
@@ -230,6 +309,122 @@ pub fn margin_inside_polygon(p: &Vector2<f64>, hull: &[Vector2<f64>]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::WorldConfig;
+    use crate::motor::model::MotorParams;
+    use crate::robot::RobotDescription;
+
+    fn kin() -> Kinematics {
+        let cfg = WorldConfig::embedded();
+        let (text, file) = cfg.urdf_text().unwrap();
+        Kinematics::new(&RobotDescription::parse(&text, &file, &cfg).unwrap()).unwrap()
+    }
+
+    fn pose() -> JointArray {
+        let mut q = [0.0; crate::NUM_JOINTS];
+        for side in ["L", "R"] {
+            for (j, v) in [
+                ("HipPitch", -0.4),
+                ("KneePitch", 0.8),
+                ("AnklePitch", -0.35),
+            ] {
+                q[Joint::from_name(&format!("{side}{j}")).unwrap().index()] = v;
+            }
+        }
+        q
+    }
+
+    fn run(
+        cfg: ZmpEstimatorConfig,
+        params: BTreeMap<Joint, MotorParams>,
+        rp: (f64, f64),
+    ) -> ZmpEstimator {
+        let (k, q) = (kin(), pose());
+        let mut e = ZmpEstimator::new(cfg, params, &q);
+        for _ in 0..3 {
+            e.update(&k, Side::Left, &q, &q, rp, (0.0, 0.0), &Vector3::zeros());
+        }
+        e
+    }
+
+    #[test]
+    fn with_the_expected_orientation_from_kinematics_a_tilt_the_angles_explain_moves_nothing() {
+        // the pose leans the torso forward over the flat sole (ankle −0.35 ≠ −0.4): an IMU that
+        // reports that lean is what the angles predict, so the tilt term must vanish
+        let (k, q) = (kin(), pose());
+        let (r, p, _) = k
+            .ankle_pose(&q, Side::Left)
+            .inverse()
+            .rotation
+            .euler_angles();
+        assert!(p.abs() > 0.03, "the pose should lean: pitch {p}");
+        let measured = |fk: bool, gain: f64| ZmpEstimatorConfig {
+            use_motor_model: false,
+            expected_from_kinematics: fk,
+            tilt_gain_m_per_rad: [gain, -gain],
+            ..Default::default()
+        };
+        let none = run(measured(false, 0.0), BTreeMap::new(), (r, p));
+        let fk = run(measured(true, 0.03), BTreeMap::new(), (r, p));
+        let upright = run(measured(false, 0.03), BTreeMap::new(), (r, p));
+        assert!(
+            (fk.com - none.com).norm() < 1e-12,
+            "{:?} vs {:?}",
+            fk.com,
+            none.com
+        );
+        // against an upright expectation the same reading shifts the COM by P·pitch
+        assert!(((upright.com.x - none.com.x) + 0.03 * p).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_compliant_motor_model_sags_the_support_knee_under_the_weight() {
+        let motors = |c: f64| {
+            Joint::LEGS
+                .iter()
+                .map(|j| {
+                    (
+                        *j,
+                        MotorParams {
+                            compliance_rad_per_nm: c,
+                            ..MotorParams::bhuman_leg(10.0)
+                        },
+                    )
+                })
+                .collect::<BTreeMap<_, _>>()
+        };
+        let cfg = ZmpEstimatorConfig::default();
+        let stiff = run(cfg.clone(), motors(0.0), (0.0, 0.0));
+        let soft = run(cfg, motors(1.0 / 80.0), (0.0, 0.0));
+        let knee = Joint::LKneePitch.index();
+        // the plain model holds the command; the compliant one gives way: the bent support knee
+        // bends further under the body weight (≈ 2 N·m / 80 N·m/rad ≈ 1.5°), the COM goes down
+        assert!((stiff.angles()[knee] - 0.8).abs() < 1e-9);
+        let sag = soft.angles()[knee] - 0.8;
+        assert!(sag > 0.005 && sag < 0.08, "knee sag {sag} rad");
+        assert!(soft.com.z < stiff.com.z);
+        // the kick leg carries no ground reaction: untouched
+        let rk = Joint::RKneePitch.index();
+        assert!((soft.angles()[rk] - stiff.angles()[rk]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_kinematic_com_acceleration_of_a_still_robot_is_zero() {
+        let e = run(
+            ZmpEstimatorConfig {
+                com_accel_from_kinematics: true,
+                tilt_gain_m_per_rad: [0.0, 0.0],
+                ..Default::default()
+            },
+            BTreeMap::new(),
+            (0.0, 0.0),
+        );
+        assert!(
+            (e.zmp - e.com.xy()).norm() < 1e-9,
+            "{:?} vs {:?}",
+            e.zmp,
+            e.com
+        );
+    }
 
     #[test]
     fn cop_is_the_force_weighted_mean() {

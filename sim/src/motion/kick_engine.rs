@@ -105,6 +105,16 @@ impl Default for KickSettings {
     }
 }
 
+impl KickSettings {
+    /// The defaults, with the ZMP estimator a world config asks for.
+    pub fn for_world(cfg: &crate::WorldConfig) -> Self {
+        KickSettings {
+            estimator: ZmpEstimatorConfig::from_world(cfg),
+            ..Default::default()
+        }
+    }
+}
+
 fn smooth(s: f64) -> f64 {
     let s = s.clamp(0.0, 1.0);
     0.5 - 0.5 * (std::f64::consts::PI * s).cos()

@@ -6,6 +6,7 @@ use crate::balance::zmp::{
     ZmpEstimatorConfig,
 };
 use crate::error::Result;
+use crate::joints::JointArray;
 use crate::kinematics::{Kinematics, Side};
 use crate::world::World;
 use nalgebra::{Vector2, Vector3};
@@ -66,6 +67,10 @@ pub struct KickOutcome {
     /// RMS horizontal error of the shadow estimators' COM against the simulated COM while on
     /// one foot (model, measured), m.
     pub com_estimate_rms_m: [f64; 2],
+    /// RMS difference of the shadow motor model's leg angles from the true angles while on one
+    /// foot, by joint name, rad (empty unless the settings ask to compare estimators): where the
+    /// model departs from the simulated motors.
+    pub model_angle_rms_rad: BTreeMap<String, f64>,
     /// Simulated seconds.
     pub sim_seconds: f64,
     /// Per-cycle costs while the motion runs.
@@ -89,6 +94,21 @@ fn in_sole_frame(world: &World, side: Side, p: &Vector3<f64>) -> Vector2<f64> {
     let local = pose.inverse() * nalgebra::Point3::from(*p);
     Vector2::new(local.x, local.y)
 }
+
+/// A point of the support ankle frame (where the estimates live) in the support sole's frame (where
+/// the contact ZMP is taken): the sole box centre sits 25 mm ahead of the ankle and 5.6 mm outward.
+pub fn ankle_to_sole(v: Vector2<f64>, support: Side) -> Vector2<f64> {
+    let outward = if support == Side::Left {
+        0.0056
+    } else {
+        -0.0056
+    };
+    Vector2::new(v.x - 0.025, v.y - outward)
+}
+
+/// The contact ZMP at the end of a cycle, and (for the shadow estimators) the simulated COM and the
+/// true joint angles then.
+type Truth = (Vector2<f64>, Option<(Vector2<f64>, JointArray)>);
 
 /// Runs the kick, then lets the ball roll to rest (at most `max_roll_s`). `trace` gets one CSV row
 /// per cycle when given.
@@ -136,6 +156,10 @@ pub fn run_kick(
     let mut hit = false;
     let mut foot_speed = 0.0f64;
     let (mut sq, mut nsq) = (0.0, 0usize);
+    // true ZMP and COM (support sole frame) at the end of the last cycle, while on one foot
+    let mut truth_now: Option<Truth> = None;
+    let mut sq_angle = [0.0f64; crate::NUM_JOINTS];
+    let to_sole = |v: Vector2<f64>| ankle_to_sole(v, support);
     if let Some(t) = trace.as_deref_mut() {
         t.push_str("time_s,zmp_ref_x,zmp_ref_y,zmp_est_x,zmp_est_y,zmp_true_x,zmp_true_y,com_target_x,com_target_y,kick_foot_x,kick_foot_y,kick_foot_z,ball_x,ball_y,ball_z,torso_tilt_deg,single_support,kick_sole_x,kick_sole_y,kick_sole_z,torso_roll_deg,torso_pitch_deg,zmp_outside_m,ball_vx,ball_vy,ball_vz,ball_wx,ball_wy,ball_wz");
         for j in crate::joints::Joint::ALL {
@@ -166,9 +190,26 @@ pub fn run_kick(
                     &s.torso_accel_world,
                 );
             }
+            // the estimates just made describe the instant of the readings they used: the end
+            // of the last control step, where the true ZMP and COM were taken
+            if let Some((p, com_true)) = truth_now.take() {
+                sq += (to_sole(engine.estimated_zmp()) - p).norm_squared();
+                if let (Some(sh), Some((com_true, q_true))) = (&shadows, com_true) {
+                    for (i, e) in sh.iter().enumerate() {
+                        sq_shadow[i] += (to_sole(e.zmp) - p).norm_squared();
+                        sq_com[i] += (to_sole(e.com.xy()) - com_true).norm_squared();
+                    }
+                    for j in crate::joints::Joint::LEGS {
+                        sq_angle[j.index()] +=
+                            (sh[0].angles()[j.index()] - q_true[j.index()]).powi(2);
+                    }
+                }
+                nsq += 1;
+            }
         } else {
             cmd = stand;
         }
+        truth_now = None;
         let b_before = world.ball_position();
         let foot_before = world.sole_poses()[ki].translation.vector;
         world.control_step(&cmd)?;
@@ -246,26 +287,16 @@ pub fn run_kick(
                 max_out = max_out.max(out);
             }
             if kicking && single {
-                // the estimate lives in the support ankle frame; the sole box centre sits 25 mm ahead
-                let to_sole = |v: Vector2<f64>| {
-                    Vector2::new(
-                        v.x - 0.025,
-                        v.y - if support == Side::Left {
-                            0.0056
-                        } else {
-                            -0.0056
-                        },
-                    )
-                };
-                sq += (to_sole(est) - p).norm_squared();
-                if let Some(sh) = &shadows {
-                    let com_true = in_sole_frame(world, support, &world.com());
-                    for (i, e) in sh.iter().enumerate() {
-                        sq_shadow[i] += (to_sole(e.zmp) - p).norm_squared();
-                        sq_com[i] += (to_sole(e.com.xy()) - com_true).norm_squared();
-                    }
-                }
-                nsq += 1;
+                // the truth at the instant of the next readings, for the estimates made from them
+                truth_now = Some((
+                    p,
+                    shadows.as_ref().map(|_| {
+                        (
+                            in_sole_frame(world, support, &world.com()),
+                            world.true_joint_angles(),
+                        )
+                    }),
+                ));
             }
         }
         if kicking {
@@ -340,6 +371,14 @@ pub fn run_kick(
         zmp_estimate_rms_model_m: shadow_rms(sq_shadow[0]),
         zmp_estimate_rms_measured_m: shadow_rms(sq_shadow[1]),
         com_estimate_rms_m: [shadow_rms(sq_com[0]), shadow_rms(sq_com[1])],
+        model_angle_rms_rad: if shadows.is_some() && nsq > 0 {
+            crate::joints::Joint::LEGS
+                .iter()
+                .map(|j| (j.name().to_string(), rms(sq_angle[j.index()])))
+                .collect()
+        } else {
+            BTreeMap::new()
+        },
         sim_seconds: world.time(),
         cycles,
     })

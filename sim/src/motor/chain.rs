@@ -185,6 +185,7 @@ mod tests {
             k: 1.0,
             v_max_rad_s: 6.0,
             delay_s: 0.03,
+            compliance_rad_per_nm: 0.0,
         }
     }
 

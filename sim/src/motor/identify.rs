@@ -320,6 +320,7 @@ pub fn fit_joint(rec: &Recording, joint: Joint, delay_s: f64, seed: u64) -> Resu
         k: 1.0,
         v_max_rad_s: x[2].exp(),
         delay_s,
+        compliance_rad_per_nm: 0.0,
     };
     let x0 = [0.02f64.ln(), 1.0f64.ln(), 10.0f64.ln()];
     let opts = CmaOptions {

@@ -30,6 +30,16 @@ pub struct MotorParams {
     pub v_max_rad_s: f64,
     /// Dead time, s.
     pub delay_s: f64,
+    /// Load compliance of the position servo, rad per N·m: under a static load torque τ on the
+    /// joint the servo settles at the command plus τ·compliance (1/stiffness). 0 (the paper's
+    /// model) ignores the load. The ZMP estimator applies it to the support leg, with the load
+    /// of the ground reaction it estimates.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub compliance_rad_per_nm: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn one() -> f64 {
@@ -45,6 +55,7 @@ impl MotorParams {
             k: 1.0,
             v_max_rad_s,
             delay_s: 0.03,
+            compliance_rad_per_nm: 0.0,
         }
     }
 
@@ -59,6 +70,8 @@ impl MotorParams {
             && !self.v_max_rad_s.is_nan()
             && self.delay_s.is_finite()
             && self.delay_s >= 0.0
+            && self.compliance_rad_per_nm.is_finite()
+            && self.compliance_rad_per_nm >= 0.0
     }
 }
 
@@ -176,6 +189,7 @@ mod tests {
             k: 0.9,
             v_max_rad_s: 100.0,
             delay_s: 0.03,
+            compliance_rad_per_nm: 0.0,
         };
         let mut u = vec![0.0; 100];
         u.iter_mut().skip(10).for_each(|x| *x = 0.5);
@@ -193,6 +207,7 @@ mod tests {
             k: 1.0,
             v_max_rad_s: 1.0,
             delay_s: 0.01,
+            compliance_rad_per_nm: 0.0,
         };
         let u = vec![1.0; 50];
         let m = simulate(&p, &Discretisation::default(), &u, 0.0);
