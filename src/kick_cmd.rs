@@ -162,13 +162,20 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let mut rows = String::from("trial,ball_dx_m,ball_dy_m,fell,hit,distance_m,direction_deg,max_zmp_outside_m,max_torso_tilt_deg,ball_speed_m_s,min_zmp_margin_m,zmp_est_rms_model_m,zmp_est_rms_measured_m,com_est_rms_model_m,com_est_rms_measured_m\n");
     let mut outcomes: Vec<KickOutcome> = Vec::new();
+    let mut base = KickSettings::for_world(cfg);
+    if cfg.estimator.balance_with_motor_model {
+        if let Some(m) = &a.motors {
+            // a model file's motors drive the balancing estimate too
+            base.motors = m.clone();
+        }
+    }
     for t in 0..a.trials {
         let (dx, dy) = place_trial(&mut world, t, &mut rng, side, &a.context)?;
         let settings = KickSettings {
             balance: !a.no_balance,
             compare_estimators: true,
             compare_motors: a.motors.clone().unwrap_or_default(),
-            ..KickSettings::for_world(cfg)
+            ..base.clone()
         };
         let mut trace = String::new();
         let o = run_kick(

@@ -72,6 +72,41 @@ fn a_bad_kick_request_is_an_error_before_anything_moves() {
 /// polygon is the hull of the loaded soles, so a centre of pressure outside it would be a bug.
 const ZMP_TOLERANCE_M: f64 = 1e-6;
 
+/// The DMP imitation of the forward kick, as `nao-kick kick --dmp` makes it.
+fn imitated_dmp() -> nao_kick_sim::motion::dmp_kick::DmpKick {
+    nao_kick_sim::motion::dmp_kick::DmpKick::imitate(
+        &forward_kick(),
+        &nao_kick_sim::motion::DmpSettings {
+            n_weights: 30,
+            final_phase: 0.1,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+}
+
+/// The robot stayed up, hit the ball, and the contact ZMP never left the support polygon.
+fn assert_up_and_hit(o: &nao_kick_sim::motion::kick_run::KickOutcome, side: Side, dx: f64) {
+    assert!(
+        o.fell.is_none() && o.hit,
+        "{side:?}, ball offset {dx}: {o:?}"
+    );
+    assert!(
+        o.max_zmp_outside_m < ZMP_TOLERANCE_M,
+        "{side:?}, ball offset {dx}: ZMP outside by {}",
+        o.max_zmp_outside_m
+    );
+}
+
+/// Resets the world (seed `seed`) and moves the ball by `dx` forward and outward from its place
+/// in front of the kick foot.
+fn place_ball(w: &mut World, side: Side, seed: u64, dx: f64) {
+    w.reset(seed);
+    let sign = if side == Side::Right { -1.0 } else { 1.0 };
+    let p = w.ball_start_for(side) + Vector3::new(dx, sign * dx, 0.0);
+    w.set_ball(p, Vector3::zeros(), false).unwrap();
+}
+
 fn forward_kick() -> nao_kick_sim::motion::bezier::BezierKick {
     nao_kick_sim::motion::bezier::BezierKick::from_file(std::path::Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -86,15 +121,7 @@ fn kicks_on_either_leg_hit_the_ball_and_stay_up_with_the_balancer_and_fall_witho
     let mut w = World::new(&cfg).unwrap();
     let kin = Kinematics::new(w.description()).unwrap();
     let bezier = forward_kick();
-    let dmp = nao_kick_sim::motion::dmp_kick::DmpKick::imitate(
-        &bezier,
-        &nao_kick_sim::motion::DmpSettings {
-            n_weights: 30,
-            final_phase: 0.1,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let dmp = imitated_dmp();
     // the open-loop failures are pooled over both kicks and legs, as the issue asks for "at
     // least one of those kicks"; measured with 30 random offsets each (`nao-kick kick
     // --no-balance [--dmp] --leg L --trials 30`): the DMP imitation on the right leg falls 30/30,
@@ -105,27 +132,16 @@ fn kicks_on_either_leg_hit_the_ball_and_stay_up_with_the_balancer_and_fall_witho
         .iter()
         .flat_map(|k| [(*k, Side::Right), (*k, Side::Left)])
     {
-        let sign = if side == Side::Right { -1.0 } else { 1.0 };
         for (i, dx) in [-0.01, -0.005, 0.0, 0.005, 0.01].iter().enumerate() {
             for balance in [true, false] {
-                w.reset(i as u64);
-                let p = w.ball_start_for(side) + Vector3::new(*dx, sign * dx, 0.0);
-                w.set_ball(p, Vector3::zeros(), false).unwrap();
+                place_ball(&mut w, side, i as u64, *dx);
                 let s = KickSettings {
                     balance,
                     ..Default::default()
                 };
                 let o = run_kick(&mut w, &kin, kick, side, s, 3.0, None).unwrap();
                 if balance {
-                    assert!(
-                        o.fell.is_none() && o.hit,
-                        "{side:?}, ball offset {dx}: {o:?}"
-                    );
-                    assert!(
-                        o.max_zmp_outside_m < ZMP_TOLERANCE_M,
-                        "{side:?}, ball offset {dx}: ZMP outside by {}",
-                        o.max_zmp_outside_m
-                    );
+                    assert_up_and_hit(&o, side, *dx);
                     assert!(
                         o.distance_m > 0.2,
                         "{side:?}, ball offset {dx}: only {} m",
@@ -141,6 +157,30 @@ fn kicks_on_either_leg_hit_the_ball_and_stay_up_with_the_balancer_and_fall_witho
         open_loop_failures >= 1,
         "the open-loop kick never failed: the balancer shows nothing"
     );
+}
+
+/// The paper balances with the motor-model ZMP estimate (`[estimator] balance_with_motor_model`):
+/// the DMP kick, the harder of the two for the balancer, stays up and hits on both legs with it.
+#[test]
+fn balancing_with_the_motor_model_estimate_keeps_the_robot_up() {
+    let mut cfg = WorldConfig::embedded();
+    cfg.estimator.balance_with_motor_model = true;
+    let mut w = World::new(&cfg).unwrap();
+    let kin = Kinematics::new(w.description()).unwrap();
+    let settings = KickSettings::for_world(&cfg);
+    assert_eq!(
+        settings.motors.len(),
+        12,
+        "the shipped leg motors drive the estimate"
+    );
+    let dmp = imitated_dmp();
+    for side in [Side::Right, Side::Left] {
+        for (i, dx) in [-0.01, 0.01].iter().enumerate() {
+            place_ball(&mut w, side, i as u64, *dx);
+            let o = run_kick(&mut w, &kin, &dmp, side, settings.clone(), 3.0, None).unwrap();
+            assert_up_and_hit(&o, side, *dx);
+        }
+    }
 }
 
 /// The kick must not owe its success to one physics step size: at half the step (2.5 ms) the
@@ -193,11 +233,8 @@ fn the_dmp_imitation_of_the_kick_stays_up_and_hits_the_ball_on_either_leg() {
     )
     .unwrap();
     for side in [Side::Right, Side::Left] {
-        let sign = if side == Side::Right { -1.0 } else { 1.0 };
         for (i, dx) in [-0.01, 0.0, 0.01].iter().enumerate() {
-            w.reset(i as u64);
-            let p = w.ball_start_for(side) + Vector3::new(*dx, sign * dx, 0.0);
-            w.set_ball(p, Vector3::zeros(), false).unwrap();
+            place_ball(&mut w, side, i as u64, *dx);
             let o = run_kick(
                 &mut w,
                 &kin,
@@ -208,15 +245,7 @@ fn the_dmp_imitation_of_the_kick_stays_up_and_hits_the_ball_on_either_leg() {
                 None,
             )
             .unwrap();
-            assert!(
-                o.fell.is_none() && o.hit,
-                "{side:?}, ball offset {dx}: {o:?}"
-            );
-            assert!(
-                o.max_zmp_outside_m < ZMP_TOLERANCE_M,
-                "{side:?}, ball offset {dx}: ZMP outside by {}",
-                o.max_zmp_outside_m
-            );
+            assert_up_and_hit(&o, side, *dx);
         }
     }
 }

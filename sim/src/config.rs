@@ -219,6 +219,10 @@ pub struct EstimatorConfig {
     /// torso acceleration.
     #[serde(default)]
     pub com_accel_from_kinematics: bool,
+    /// The kick engine balances with the motor-model estimate (the paper's setup; the shipped
+    /// configs/motors.toml, or a `--model` file's motors) instead of the measured-angle one.
+    #[serde(default)]
+    pub balance_with_motor_model: bool,
 }
 
 impl Default for EstimatorConfig {
@@ -227,6 +231,7 @@ impl Default for EstimatorConfig {
             tilt_gain_m_per_rad: [0.030, -0.030],
             expected_from_kinematics: false,
             com_accel_from_kinematics: false,
+            balance_with_motor_model: false,
         }
     }
 }

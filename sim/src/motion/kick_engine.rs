@@ -110,6 +110,11 @@ impl KickSettings {
     pub fn for_world(cfg: &crate::WorldConfig) -> Self {
         KickSettings {
             estimator: ZmpEstimatorConfig::from_world(cfg),
+            motors: if cfg.estimator.balance_with_motor_model {
+                crate::motor::model::default_motor_params()
+            } else {
+                BTreeMap::new()
+            },
             ..Default::default()
         }
     }
