@@ -8,6 +8,13 @@
 //!   and φ the IMU's; P = (30, −30) mm/rad by default for (pitch → x, roll → y), i.e. the COM is
 //!   taken 30 mm further forward per radian the torso pitches forward more than expected;
 //! - c̈, the IMU's torso acceleration (world frame, gravity removed) instead of the COM's.
+//!
+//! Options (`configs/world.toml [estimator]`, all off by default): γ from the estimator's own
+//! forward kinematics with the support sole flat instead of upright; c̈ from the second difference
+//! of the estimated COM instead of the IMU. A motor model with `compliance_rad_per_nm` lets the
+//! support leg give way under the ground reaction it estimates (the whole weight plus the measured
+//! acceleration, at the ZMP of the uncorrected angles), by that compliance times each joint's
+//! load torque ([`Kinematics::leg_load_torques`]).
 
 use crate::joints::{Joint, JointArray};
 use crate::kinematics::{Kinematics, Side};

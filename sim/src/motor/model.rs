@@ -33,7 +33,8 @@ pub struct MotorParams {
     /// Load compliance of the position servo, rad per N·m: under a static load torque τ on the
     /// joint the servo settles at the command plus τ·compliance (1/stiffness). 0 (the paper's
     /// model) ignores the load. The ZMP estimator applies it to the support leg, with the load
-    /// of the ground reaction it estimates.
+    /// of the ground reaction it estimates; the step-response model of the motor fits and of the
+    /// gap workflow (no load) does not use it.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub compliance_rad_per_nm: f64,
 }
