@@ -30,7 +30,7 @@ pub enum Channel {
 #[derive(Args, Debug)]
 pub struct GapArgs {
     /// Recorded data (CSV).
-    #[arg(long, required_unless_present_any = ["demo", "benchmark"])]
+    #[arg(long, required_unless_present_any = ["demo", "benchmark", "benchmark_case"])]
     measured: Option<PathBuf>,
     /// Which channel the data are.
     #[arg(long, value_enum, default_value_t = Channel::Joints)]
@@ -46,6 +46,14 @@ pub struct GapArgs {
     /// effect-free ones); prints the table and writes benchmark.json.
     #[arg(long)]
     benchmark: Option<usize>,
+    /// One data set of the benchmark, to look into: writes its `measured.csv`, the effects hidden
+    /// in it (`hidden.json`, which the workflow does not see), the workflow's full output on it,
+    /// and its score (`score.json`).
+    #[arg(long, conflicts_with_all = ["benchmark", "demo", "measured"])]
+    benchmark_case: Option<usize>,
+    /// With --benchmark-case: the effect-free data set of that index instead.
+    #[arg(long, requires = "benchmark_case")]
+    effect_free: bool,
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
@@ -65,6 +73,9 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
     if let Some(n) = a.benchmark {
         return benchmark(cfg, n, &opts, &a.out);
     }
+    if let Some(i) = a.benchmark_case {
+        return benchmark_case(cfg, i, a.effect_free, &opts, &a.out);
+    }
     let model_in = match model {
         Some(p) => ModelFile::load(p)?,
         None if a.demo && a.channel == Channel::Joints => {
@@ -76,7 +87,7 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
         Channel::Joints => {
             let rec = if a.demo {
                 eprintln!("demo: recording the paper's step experiment on the hung-up robot (30 ms dead time), 6 left-leg motors × 11 steps");
-                let rec = nao_kick_sim::gap::synth::demo_recording(cfg, a.seed)?;
+                let rec = nao_kick_sim::gap::synth::demo_recording(cfg, a.seed)?.as_written()?;
                 write_atomic(&a.out.join("measured.csv"), rec.to_csv().as_bytes())?;
                 rec
             } else {
@@ -97,7 +108,7 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
                     "demo: rolling 10 balls on turf with rolling resistance {:.4} (the model says {:.4})",
                     c.turf.rolling_resistance, model_in.turf.rolling_resistance
                 );
-                let rec = ball::record(&c, 10, a.seed)?;
+                let rec = ball::record(&c, 10, a.seed)?.as_written()?;
                 write_atomic(&a.out.join("measured.csv"), rec.to_csv().as_bytes())?;
                 rec
             } else {
@@ -474,6 +485,49 @@ fn ball_plot(
         root.present()?;
     }
     write_atomic(path, svg.as_bytes())?;
+    Ok(())
+}
+
+/// `--benchmark-case`: one data set, its truth, the workflow's output and the score.
+fn benchmark_case(
+    cfg: &WorldConfig,
+    index: usize,
+    effect_free: bool,
+    opts: &GapOptions,
+    out: &Path,
+) -> Result<()> {
+    eprintln!(
+        "recording benchmark data set {index}{} (seed {})",
+        if effect_free { ", effect-free" } else { "" },
+        opts.seed
+    );
+    let (rec, an, sc) = bench::inspect_case(cfg, index, effect_free, opts.seed, opts)?;
+    write_atomic(&out.join("measured.csv"), rec.to_csv().as_bytes())?;
+    write_atomic(
+        &out.join("hidden.json"),
+        serde_json::to_string_pretty(&sc.hidden)?.as_bytes(),
+    )?;
+    write_outputs_joints(out, &an, &ModelFile::default_model(), sc.analyse_s)?;
+    write_atomic(
+        &out.join("score.json"),
+        serde_json::to_string_pretty(&sc)?.as_bytes(),
+    )?;
+    print_summary(&an.report, out);
+    let hidden: Vec<String> = sc
+        .hidden
+        .iter()
+        .map(|h| format!("{} on {}", h.effect.name(), h.joint.name()))
+        .collect();
+    println!(
+        "hidden: {}; {}; gap shrink on the affected joints {:.2}×",
+        if hidden.is_empty() {
+            "nothing".to_string()
+        } else {
+            hidden.join(", ")
+        },
+        if sc.hit { "named right" } else { "MISSED" },
+        sc.shrink
+    );
     Ok(())
 }
 

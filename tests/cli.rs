@@ -370,6 +370,73 @@ fn gap_demo_writes_report_json_in_the_documented_shape_and_a_loadable_model() {
     );
 }
 
+/// One benchmark data set can be looked into: its CSV, its hidden truth (kept out of the
+/// workflow), the full report and the score — and the report is exactly what the workflow gives
+/// on the written CSV alone.
+#[test]
+fn gap_benchmark_case_writes_its_data_and_truth_and_the_csv_alone_gives_the_same_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = dir.path().join("case");
+    let o = nao_kick()
+        .args(["gap", "--benchmark-case", "4", "--out"])
+        .arg(&case)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let hidden = read_json(&case.join("hidden.json"));
+    assert_eq!(hidden[0]["effect"], "SensorOffset", "{hidden}");
+    let score = read_json(&case.join("score.json"));
+    let report = read_json(&case.join("report.json"));
+    // the score's findings are the report's
+    let named: Vec<(String, String)> = report["findings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|f| {
+            f["joints"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|j| {
+                    (
+                        f["effect"].as_str().unwrap().to_string(),
+                        j.as_str().unwrap().to_string(),
+                    )
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let found: Vec<(String, String)> = score["found"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|f| {
+            f[1].as_array()
+                .unwrap()
+                .iter()
+                .map(|j| {
+                    (
+                        f[0].as_str().unwrap().to_string(),
+                        j.as_str().unwrap().to_string(),
+                    )
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert_eq!(named, found);
+    // the workflow on the CSV alone answers the same, to the last digit
+    let again = dir.path().join("again");
+    let o = nao_kick()
+        .args(["gap", "--measured"])
+        .arg(case.join("measured.csv"))
+        .arg("--out")
+        .arg(&again)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(read_json(&again.join("report.json")), report);
+}
+
 #[test]
 fn gap_bad_measured_files_get_errors_that_name_the_line() {
     let dir = tempfile::tempdir().unwrap();

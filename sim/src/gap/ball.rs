@@ -92,6 +92,11 @@ impl BallRecording {
         Ok(rec)
     }
 
+    /// The recording as a reader of its CSV sees it (written and parsed back).
+    pub fn as_written(&self) -> Result<BallRecording> {
+        BallRecording::parse(&self.to_csv(), "ball data (as written to CSV)")
+    }
+
     /// The CSV text.
     pub fn to_csv(&self) -> String {
         let mut s = String::from("trial,time_s,x_m,y_m\n");

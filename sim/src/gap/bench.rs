@@ -127,6 +127,24 @@ pub fn case(base: &WorldConfig, index: usize, effect_free: bool, seed: u64) -> C
     }
 }
 
+/// Records one benchmark case and analyses it with the shipped default model; returns the data,
+/// the full analysis and its score (`nao-kick gap --benchmark-case`).
+pub fn inspect_case(
+    base: &WorldConfig,
+    index: usize,
+    effect_free: bool,
+    seed: u64,
+    opts: &GapOptions,
+) -> Result<(Recording, Analysis, CaseScore)> {
+    let c = case(base, index, effect_free, seed);
+    // the workflow gets only what the CSV says
+    let rec = record(&c)?.as_written()?;
+    let t = std::time::Instant::now();
+    let a = analyse(&rec, &ModelFile::default_model(), opts)?;
+    let sc = score(index, &c.hidden, &a, t.elapsed().as_secs_f64());
+    Ok((rec, a, sc))
+}
+
 /// Records and analyses one benchmark case with the shipped default model.
 pub fn run_case(
     base: &WorldConfig,
@@ -135,10 +153,6 @@ pub fn run_case(
     seed: u64,
     opts: &GapOptions,
 ) -> Result<(Recording, CaseScore)> {
-    let c = case(base, index, effect_free, seed);
-    let rec = record(&c)?;
-    let t = std::time::Instant::now();
-    let a = analyse(&rec, &ModelFile::default_model(), opts)?;
-    let sc = score(index, &c.hidden, &a, t.elapsed().as_secs_f64());
+    let (rec, _, sc) = inspect_case(base, index, effect_free, seed, opts)?;
     Ok((rec, sc))
 }

@@ -120,6 +120,12 @@ impl Recording {
         Self::parse(&text, &path.display().to_string())
     }
 
+    /// The recording as a reader of its CSV sees it: written with [`Self::to_csv`] and parsed
+    /// back, so an analysis of it equals one of the written file (the CSV rounds the values).
+    pub fn as_written(&self) -> Result<Recording> {
+        Recording::parse(&self.to_csv(), "recorded data (as written to CSV)")
+    }
+
     /// The CSV text.
     pub fn to_csv(&self) -> String {
         let mut s = String::from("trial,time_s,joint,command_rad,measured_rad\n");
