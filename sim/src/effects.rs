@@ -45,7 +45,8 @@ pub struct Delay {
     pub sensor_s: f64,
 }
 
-fn is_zero(x: &f64) -> bool {
+/// Whether a value is exactly 0 (serde: leave zero-valued optional fields out).
+pub(crate) fn is_zero(x: &f64) -> bool {
     *x == 0.0
 }
 

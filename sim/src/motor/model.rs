@@ -35,12 +35,8 @@ pub struct MotorParams {
     /// model) ignores the load. The ZMP estimator applies it to the support leg, with the load
     /// of the ground reaction it estimates; the step-response model of the motor fits and of the
     /// gap workflow (no load) does not use it.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "crate::effects::is_zero")]
     pub compliance_rad_per_nm: f64,
-}
-
-fn is_zero(x: &f64) -> bool {
-    *x == 0.0
 }
 
 fn one() -> f64 {
@@ -233,10 +229,17 @@ pub struct MotorFile {
 /// The shipped real-NAO starting values.
 pub const DEFAULT_MOTORS_TOML: &str = include_str!("../../../configs/motors.toml");
 
-/// The shipped motor parameters (`configs/motors.toml`).
+/// The shipped motor parameters (`configs/motors.toml`), parsed once per process.
 pub fn default_motor_params() -> std::collections::BTreeMap<crate::joints::Joint, MotorParams> {
-    MotorFile::parse(DEFAULT_MOTORS_TOML, "configs/motors.toml (embedded)")
-        .expect("the shipped motors.toml is valid (tested)")
+    static PARSED: std::sync::OnceLock<
+        std::collections::BTreeMap<crate::joints::Joint, MotorParams>,
+    > = std::sync::OnceLock::new();
+    PARSED
+        .get_or_init(|| {
+            MotorFile::parse(DEFAULT_MOTORS_TOML, "configs/motors.toml (embedded)")
+                .expect("the shipped motors.toml is valid (tested)")
+        })
+        .clone()
 }
 
 impl MotorFile {
