@@ -26,6 +26,24 @@ pub enum Channel {
     Ball,
 }
 
+/// Source of benchmark data.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum DataSource {
+    /// The simulated robot, hung up, servos perturbed ±25 %.
+    Simulator,
+    /// sim/src/gap/independent.rs: another plant structure, its own base parameters.
+    Independent,
+}
+
+impl DataSource {
+    fn bench(self) -> bench::Source {
+        match self {
+            DataSource::Simulator => bench::Source::Simulator,
+            DataSource::Independent => bench::Source::Independent,
+        }
+    }
+}
+
 /// Arguments of `nao-kick gap`.
 #[derive(Args, Debug)]
 pub struct GapArgs {
@@ -54,6 +72,10 @@ pub struct GapArgs {
     /// With --benchmark-case: the effect-free data set of that index instead.
     #[arg(long, requires = "benchmark_case")]
     effect_free: bool,
+    /// Where the --benchmark / --benchmark-case data come from: the simulated robot, or a
+    /// cascade-servo generator that shares no code with the simulator.
+    #[arg(long, value_enum, default_value_t = DataSource::Simulator)]
+    source: DataSource,
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
@@ -71,10 +93,10 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
         ..Default::default()
     };
     if let Some(n) = a.benchmark {
-        return benchmark(cfg, n, &opts, &a.out);
+        return benchmark(cfg, a.source.bench(), n, &opts, &a.out);
     }
     if let Some(i) = a.benchmark_case {
-        return benchmark_case(cfg, i, a.effect_free, &opts, &a.out);
+        return benchmark_case(cfg, a.source.bench(), i, a.effect_free, &opts, &a.out);
     }
     let model_in = match model {
         Some(p) => ModelFile::load(p)?,
@@ -491,17 +513,19 @@ fn ball_plot(
 /// `--benchmark-case`: one data set, its truth, the workflow's output and the score.
 fn benchmark_case(
     cfg: &WorldConfig,
+    source: bench::Source,
     index: usize,
     effect_free: bool,
     opts: &GapOptions,
     out: &Path,
 ) -> Result<()> {
     eprintln!(
-        "recording benchmark data set {index}{} (seed {})",
+        "recording benchmark data set {index}{} from the {} (seed {})",
         if effect_free { ", effect-free" } else { "" },
+        source_name(source),
         opts.seed
     );
-    let (rec, an, sc) = bench::inspect_case(cfg, index, effect_free, opts.seed, opts)?;
+    let (rec, an, sc) = bench::inspect_case(cfg, source, index, effect_free, opts.seed, opts)?;
     write_atomic(&out.join("measured.csv"), rec.to_csv().as_bytes())?;
     write_atomic(
         &out.join("hidden.json"),
@@ -531,7 +555,20 @@ fn benchmark_case(
     Ok(())
 }
 
-fn benchmark(cfg: &WorldConfig, n: usize, opts: &GapOptions, out: &Path) -> Result<()> {
+fn source_name(s: bench::Source) -> &'static str {
+    match s {
+        bench::Source::Simulator => "simulated robot",
+        bench::Source::Independent => "independent cascade-servo generator",
+    }
+}
+
+fn benchmark(
+    cfg: &WorldConfig,
+    source: bench::Source,
+    n: usize,
+    opts: &GapOptions,
+    out: &Path,
+) -> Result<()> {
     if n == 0 {
         bail!("--benchmark needs at least one data set");
     }
@@ -547,7 +584,7 @@ fn benchmark(cfg: &WorldConfig, n: usize, opts: &GapOptions, out: &Path) -> Resu
     for k in 0..total {
         let free = k >= n;
         let idx = if free { k - n } else { k };
-        let (_, sc) = bench::run_case(cfg, idx, free, opts.seed, opts)?;
+        let (_, _, sc) = bench::inspect_case(cfg, source, idx, free, opts.seed, opts)?;
         // (for an effect-free set, "hit" means nothing was named)
         if sc.hit {
             hits += 1;
@@ -559,6 +596,7 @@ fn benchmark(cfg: &WorldConfig, n: usize, opts: &GapOptions, out: &Path) -> Resu
     bar.finish_and_clear();
     // table: effect × hit rate × parameter error × gap shrink
     let mut md = String::new();
+    let _ = writeln!(md, "Data: {}, seed {}.\n", source_name(source), opts.seed);
     let _ = writeln!(md, "| effect | data sets | named right (effect and joint) | median parameter error | worst parameter error | median gap shrink | worst gap shrink |");
     md.push_str("|---|---|---|---|---|---|---|\n");
     let mut all_hit = (0, 0);
@@ -634,7 +672,7 @@ fn benchmark(cfg: &WorldConfig, n: usize, opts: &GapOptions, out: &Path) -> Resu
     let js = serde_json::json!({
         "cases": scores.iter().map(|(free, s)| serde_json::json!({"effect_free": free, "score": s})).collect::<Vec<_>>(),
         "exactly_right": all_hit.0, "with_effects": all_hit.1,
-        "effect_free_with_finding": fp, "effect_free": n_free,
+        "effect_free_with_finding": fp, "effect_free": n_free, "source": source,
     });
     write_atomic(
         &out.join("benchmark.json"),

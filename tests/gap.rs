@@ -132,3 +132,64 @@ fn gear_play_is_named_as_a_stick_band_and_the_evidence_names_the_look_alike() {
         );
     }
 }
+
+#[test]
+fn on_data_from_another_generator_dead_time_gain_limit_and_offset_are_named_with_their_parameters()
+{
+    // the cascade-servo generator of sim/src/gap/independent.rs shares no code with the simulator
+    // and has its own plant structure and base parameters (transport delay 25 ms, T 8–18 ms,
+    // D 0.6–1.2, load sag). Its data sets 5 (a gain plus gear play), 7 (a one-sided velocity
+    // limit plus a sensor offset) and 12 (a dead time 10 ms longer than the robot's): every
+    // hidden effect must be named on its joint with its parameter within the 20 %; gear
+    // play and dry friction both leave a stick band and may be named for each other (README), so
+    // for those either name counts. Set 0, the first dead-time set, is a miss of the benchmark
+    // table (its delay gains 0.077° against the 0.08° minimum) and so is not in this guard; the
+    // load sag's offsets on other joints are not asserted either (README)
+    use nao_kick_sim::gap::bench::run_independent_case;
+    use nao_kick_sim::gap::fit::Effect;
+    let opts = GapOptions::default();
+    let mut kinds = vec![];
+    for idx in [5usize, 7, 12] {
+        let (_, sc) = run_independent_case(idx, false, 1, &opts).unwrap();
+        for (h, err) in sc.hidden.iter().zip(&sc.param_error) {
+            kinds.push(h.effect);
+            let named = |e: &str| {
+                sc.found
+                    .iter()
+                    .any(|(fe, fj)| fe == e && fj.iter().any(|j| j == h.joint.name()))
+            };
+            match h.effect {
+                Effect::Backlash | Effect::CoulombFriction => assert!(
+                    named("backlash") || named("coulomb_friction"),
+                    "case {idx}: no stick band on {}: {:?}",
+                    h.joint.name(),
+                    sc.found
+                ),
+                _ => {
+                    assert!(
+                        named(h.effect.name()),
+                        "case {idx}: {} on {} not named: {:?}",
+                        h.effect.name(),
+                        h.joint.name(),
+                        sc.found
+                    );
+                    assert!(
+                        err.is_some_and(|e| e <= 0.2),
+                        "case {idx}: {} parameter error {err:?}",
+                        h.effect.name()
+                    );
+                }
+            }
+        }
+    }
+    // the subset covers five of the six catalogue effects
+    for e in [
+        Effect::Delay,
+        Effect::Gain,
+        Effect::Backlash,
+        Effect::VelocityLimit,
+        Effect::SensorOffset,
+    ] {
+        assert!(kinds.contains(&e), "{e:?} not in the subset");
+    }
+}

@@ -2,6 +2,7 @@
 //! the CSV alone, score its answer against what was hidden.
 
 use super::fit::Effect;
+use super::independent::{independent_case, record_independent, IndependentCase};
 use super::joints::{analyse, Analysis};
 use super::model::ModelFile;
 use super::synth::{hidden_case, record, Case, HiddenEffect};
@@ -127,21 +128,53 @@ pub fn case(base: &WorldConfig, index: usize, effect_free: bool, seed: u64) -> C
     }
 }
 
-/// Records one benchmark case and analyses it with the shipped default model; returns the data,
-/// the full analysis and its score (`nao-kick gap --benchmark-case`).
+/// Where a benchmark's data come from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Source {
+    /// The simulated robot, hung up, with perturbed servos (`synth`).
+    #[default]
+    Simulator,
+    /// The cascade-servo generator that shares no code with the simulator (`independent`).
+    Independent,
+}
+
+/// Data set `index` of the independent generator's benchmark, laid out as [`case`] lays out
+/// the simulator's: the first effect cycles through the catalogue, every second set has two.
+pub fn independent_case_at(index: usize, effect_free: bool, seed: u64) -> IndependentCase {
+    let s = seed.wrapping_mul(1000).wrapping_add(index as u64);
+    if effect_free {
+        independent_case(s ^ 0xF00D, 0, Effect::Delay)
+    } else {
+        independent_case(s, 1 + index % 2, Effect::ALL[index % Effect::ALL.len()])
+    }
+}
+
+/// Records one benchmark case from `source` and analyses it with the shipped default model;
+/// returns the data, the full analysis and its score (`nao-kick gap --benchmark-case`).
 pub fn inspect_case(
     base: &WorldConfig,
+    source: Source,
     index: usize,
     effect_free: bool,
     seed: u64,
     opts: &GapOptions,
 ) -> Result<(Recording, Analysis, CaseScore)> {
-    let c = case(base, index, effect_free, seed);
+    let (rec, hidden) = match source {
+        Source::Simulator => {
+            let c = case(base, index, effect_free, seed);
+            (record(&c)?, c.hidden)
+        }
+        Source::Independent => {
+            let c = independent_case_at(index, effect_free, seed);
+            (record_independent(&c), c.hidden)
+        }
+    };
     // the workflow gets only what the CSV says
-    let rec = record(&c)?.as_written()?;
+    let rec = rec.as_written()?;
     let t = std::time::Instant::now();
     let a = analyse(&rec, &ModelFile::default_model(), opts)?;
-    let sc = score(index, &c.hidden, &a, t.elapsed().as_secs_f64());
+    let sc = score(index, &hidden, &a, t.elapsed().as_secs_f64());
     Ok((rec, a, sc))
 }
 
@@ -153,6 +186,19 @@ pub fn run_case(
     seed: u64,
     opts: &GapOptions,
 ) -> Result<(Recording, CaseScore)> {
-    let (rec, _, sc) = inspect_case(base, index, effect_free, seed, opts)?;
+    let (rec, _, sc) = inspect_case(base, Source::Simulator, index, effect_free, seed, opts)?;
+    Ok((rec, sc))
+}
+
+/// Records and analyses one data set of the independent generator with the shipped default
+/// model.
+pub fn run_independent_case(
+    index: usize,
+    effect_free: bool,
+    seed: u64,
+    opts: &GapOptions,
+) -> Result<(Recording, CaseScore)> {
+    let base = WorldConfig::embedded();
+    let (rec, _, sc) = inspect_case(&base, Source::Independent, index, effect_free, seed, opts)?;
     Ok((rec, sc))
 }

@@ -340,6 +340,12 @@ fn search_joint(
             let ratio = (t1 / cur_test.max(1e-300)).sqrt();
             let departs = match eff {
                 Effect::Delay if has_delay => (m1.delay_s() - current.delay_s()).abs() >= 0.004,
+                // a limit the same both ways (within the 15 % that joins findings) is the
+                // joint's V_max, which calibration sets; only a one-sided limit is a finding
+                Effect::VelocityLimit => {
+                    let (p, q) = (params[0].1, params[1].1);
+                    (p - q).abs() > 0.15 * p.max(q)
+                }
                 _ => true,
             };
             let gain_deg = rmse_deg(cur_test, n_test) - rmse_deg(t1, n_test);

@@ -16,11 +16,19 @@
 //! 5. write the model with the found effects;
 //! 6. report: `report.json` (fixed shape, [`Report`]), plus what the CLI turns into report.md and
 //!    plots.
+//!
+//! A joint's symmetric velocity limit is its calibrated V_max, so a `velocity_limit` candidate is
+//! a finding only when its two directions differ by more than 15 %.
+//!
+//! Test data come from two sources that the workflow sees only as CSV: the simulated robot
+//! ([`synth`], scored by [`bench`]) and a cascade-servo generator that shares no code with the
+//! simulator ([`independent`]).
 
 pub mod ball;
 pub mod bench;
 pub mod features;
 pub mod fit;
+pub mod independent;
 pub mod joints;
 pub mod model;
 pub mod synth;

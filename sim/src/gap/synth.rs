@@ -252,6 +252,19 @@ pub fn hidden_effect(
     }
 }
 
+/// The kind of a data set's `i`-th hidden effect: `first`, then a random other kind.
+pub(crate) fn nth_effect_kind(i: usize, first: Effect, rng: &mut ChaCha8Rng) -> Effect {
+    if i == 0 {
+        return first;
+    }
+    loop {
+        let k = Effect::ALL[rng.random_range(0..Effect::ALL.len())];
+        if k != first {
+            return k;
+        }
+    }
+}
+
 /// Data set number `index` of the hidden-effect benchmark: a perturbed robot, 4–6 seeded leg
 /// motors, `effects` hidden effects (the first one of kind `first`, a second one of a random
 /// kind on another joint), 11 trials of 3 s.
@@ -271,16 +284,7 @@ pub fn hidden_case(base: &WorldConfig, seed: u64, effects: usize, first: Effect)
     joints.sort();
     let mut hidden = vec![];
     for i in 0..effects.min(joints.len()) {
-        let kind = if i == 0 {
-            first
-        } else {
-            loop {
-                let k = Effect::ALL[rng.random_range(0..Effect::ALL.len())];
-                if k != first {
-                    break k;
-                }
-            }
-        };
+        let kind = nth_effect_kind(i, first, &mut rng);
         let h = hidden_effect(&world, kind, joints[i], &mut rng);
         apply(&mut world, &h);
         hidden.push(h);
