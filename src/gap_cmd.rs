@@ -74,7 +74,7 @@ pub struct GapArgs {
     effect_free: bool,
     /// Where the --benchmark / --benchmark-case data come from: the simulated robot, or a
     /// cascade-servo generator that shares no code with the simulator.
-    #[arg(long, value_enum, default_value_t = DataSource::Simulator)]
+    #[arg(long, value_enum, default_value_t = DataSource::Simulator, conflicts_with_all = ["measured", "demo"])]
     source: DataSource,
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
@@ -531,6 +531,14 @@ fn benchmark_case(
         &out.join("hidden.json"),
         serde_json::to_string_pretty(&sc.hidden)?.as_bytes(),
     )?;
+    if source == bench::Source::Independent {
+        // the generator's true base parameters, to set against the calibration
+        let case = bench::independent_case_at(index, effect_free, opts.seed);
+        write_atomic(
+            &out.join("plants.json"),
+            serde_json::to_string_pretty(&case.plants)?.as_bytes(),
+        )?;
+    }
     write_outputs_joints(out, &an, &ModelFile::default_model(), sc.analyse_s)?;
     write_atomic(
         &out.join("score.json"),
