@@ -241,18 +241,6 @@ fn base_has(m: &JointModel, e: Option<Effect>) -> bool {
     }
 }
 
-/// The fastest recorded speed in each direction (positive, negative), rad/s.
-pub fn fastest_speeds(segs: &[Segment], control_dt: f64) -> (f64, f64) {
-    let mut m = (0.0f64, 0.0f64);
-    for s in segs {
-        for w in s.measured.windows(2) {
-            let v = (w[1] - w[0]) / control_dt;
-            m = (m.0.max(v), m.1.max(-v));
-        }
-    }
-    m
-}
-
 fn fit_with(
     start: &JointModel,
     disc: &Discretisation,
@@ -279,7 +267,13 @@ fn fit_with(
             (vp, vn)
         } else {
             // start each direction just above the fastest recorded speed that way
-            let m = fastest_speeds(segs, disc.control_dt);
+            let mut m = (0.0f64, 0.0f64);
+            for s in segs {
+                for w in s.measured.windows(2) {
+                    let v = (w[1] - w[0]) / disc.control_dt;
+                    m = (m.0.max(v), m.1.max(-v));
+                }
+            }
             ((1.2 * m.0).clamp(0.1, vp), (1.2 * m.1).clamp(0.1, vn))
         };
         x0.extend([vp.ln(), vn.ln()]);

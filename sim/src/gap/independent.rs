@@ -210,7 +210,8 @@ fn commands(j: Joint, ticks: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
         let size = (0.02f64.ln() + rng.random::<f64>() * (0.3f64 / 0.02).ln()).exp();
         let size = size * half / 0.3;
         let dir = if rng.random::<bool>() { 1.0 } else { -1.0 };
-        let target = if (q + dir * size).clamp(lo, hi) == q + dir * size {
+        // a move that would leave the range goes the other way
+        let target = if (lo..=hi).contains(&(q + dir * size)) {
             q + dir * size
         } else {
             (q - dir * size).clamp(lo, hi)
