@@ -140,9 +140,10 @@ fn on_data_from_another_generator_dead_time_gain_limit_and_offset_are_named_with
     // and has its own plant structure and base parameters (transport delay 25 ms, T 8–18 ms,
     // D 0.6–1.2, load sag). Its data sets 5 (a gain plus gear play), 7 (a one-sided velocity
     // limit plus a sensor offset) and 12 (a dead time 10 ms longer than the robot's): every
-    // hidden effect must be named on its joint with its parameter within the 20 %; gear
-    // play and dry friction both leave a stick band and may be named for each other (README), so
-    // for those either name counts. Set 0, the first dead-time set, is a miss of the benchmark
+    // hidden effect must be named on its joint with its parameter within the 20 %. Its
+    // gear play sits after the motor, which the workflow's play after the motor must find as
+    // `backlash`; its dry friction still looks like such play (README), so for friction either
+    // name counts. Set 0, the first dead-time set, is a miss of the benchmark
     // table (its delay gains 0.077° against the 0.08° minimum) and so is not in this guard; the
     // load sag's offsets on other joints are not asserted either (README)
     use nao_kick_sim::gap::bench::run_independent_case;
@@ -159,7 +160,7 @@ fn on_data_from_another_generator_dead_time_gain_limit_and_offset_are_named_with
                     .any(|(fe, fj)| fe == e && fj.iter().any(|j| j == h.joint.name()))
             };
             match h.effect {
-                Effect::Backlash | Effect::CoulombFriction => assert!(
+                Effect::CoulombFriction => assert!(
                     named("backlash") || named("coulomb_friction"),
                     "case {idx}: no stick band on {}: {:?}",
                     h.joint.name(),

@@ -385,3 +385,102 @@ fn absurd_ball_speed_is_reported_as_a_blow_up() {
         .to_string();
     assert!(e.contains("blow-up") && e.contains("ball"), "{e}");
 }
+
+/// Holds `cmd` for `ticks` control cycles and returns the last readings of two joints.
+fn hold(
+    w: &mut World,
+    cmd: &nao_kick_sim::JointArray,
+    ticks: usize,
+    a: Joint,
+    b: Joint,
+) -> (f64, f64) {
+    for _ in 0..ticks {
+        w.control_step(cmd).unwrap();
+    }
+    let s = w.sensors();
+    (s.joint_angles[a.index()], s.joint_angles[b.index()])
+}
+
+#[test]
+fn play_after_the_motor_leaves_the_link_where_the_motor_let_go_of_it() {
+    // hung up at a thousandth of g, so that hardly anything but the motor moves the link
+    // (gravity must be positive); LAnkleRoll has
+    // 0.06 rad of play between motor and link, RAnkleRoll none and gets the same commands
+    let text = DEFAULT_WORLD_TOML
+        .replacen("gravity_m_s2 = 9.81", "gravity_m_s2 = 0.00981", 1)
+        .replacen(
+            "\n[actuator.joints.LAnkleRoll]\n",
+            "\n[actuator.joints.LAnkleRoll]\nbacklash = { width_rad = 0.06, after_motor = true }\n",
+            1,
+        );
+    let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
+    let mut w = World::new(&cfg).unwrap();
+    w.set_suspended(true);
+    let (l, r) = (Joint::LAnkleRoll, Joint::RAnkleRoll);
+    let mut cmd = *w.stand_pose();
+    let (l0, r0) = (cmd[l.index()], cmd[r.index()]);
+    let mut to = |dl: f64, ticks: usize| {
+        cmd[l.index()] = l0 + dl;
+        cmd[r.index()] = r0 + dl;
+        hold(&mut w, &cmd, ticks, l, r)
+    };
+    // up by 0.1: the motor pushes the link from below and it ends half the play short
+    let (a, b) = to(0.1, 60);
+    let h = 0.03;
+    // tolerance: the 0.1° sensor step plus what the servo leaves (almost no load)
+    let tol = 0.004;
+    assert!((b - (r0 + 0.1)).abs() < tol, "healthy joint at {b}");
+    assert!(
+        (a - (l0 + 0.1 - h)).abs() < tol,
+        "played joint at {a}, expected {}",
+        l0 + 0.1 - h
+    );
+    // back by 0.03, less than the play: the motor lets go, the link stays
+    let (a2, b2) = to(0.07, 60);
+    assert!((b2 - (r0 + 0.07)).abs() < tol, "healthy joint at {b2}");
+    assert!((a2 - a).abs() < tol, "played joint moved from {a} to {a2}");
+    // back past the play: the motor bears on the link's other side and it ends above the command
+    let (a3, b3) = to(-0.05, 60);
+    assert!((b3 - (r0 - 0.05)).abs() < tol, "healthy joint at {b3}");
+    assert!(
+        (a3 - (l0 - 0.05 + h)).abs() < tol,
+        "played joint at {a3}, expected {}",
+        l0 - 0.05 + h
+    );
+}
+
+#[test]
+fn under_load_a_link_with_play_after_the_motor_follows_the_motor_back_through_the_play() {
+    // what tells the placement of play apart: LHipRoll, hung up and spread out by 0.25 rad, is
+    // pulled back by the leg's weight. Play before the servo would hold the link where the last
+    // target put it when the command comes back by less than the play; play after the motor lets
+    // the weight keep the link on the motor as it goes back.
+    let with = |after: bool| {
+        let text = DEFAULT_WORLD_TOML.replacen(
+            "\n[actuator.joints.LHipRoll]\n",
+            &format!(
+                "\n[actuator.joints.LHipRoll]\nbacklash = {{ width_rad = 0.06, after_motor = {after} }}\n"
+            ),
+            1,
+        );
+        let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
+        let mut w = World::new(&cfg).unwrap();
+        w.set_suspended(true);
+        let j = Joint::LHipRoll;
+        let mut cmd = *w.stand_pose();
+        let q0 = cmd[j.index()];
+        cmd[j.index()] = q0 + 0.25;
+        let (a, _) = hold(&mut w, &cmd, 80, j, j);
+        cmd[j.index()] = q0 + 0.22;
+        let (b, _) = hold(&mut w, &cmd, 80, j, j);
+        (a, b)
+    };
+    let (a, b) = with(true);
+    // tolerance 0.006 rad: the 0.1° sensor step plus the change of the weight's sag over 0.03 rad
+    assert!(
+        (a - b - 0.03).abs() < 0.006,
+        "play after the motor: {a} → {b}"
+    );
+    let (a, b) = with(false);
+    assert!((a - b).abs() < 0.004, "play before the servo: {a} → {b}");
+}

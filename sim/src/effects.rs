@@ -10,7 +10,8 @@
 //! `q → + sensor offset → + Gaussian noise → quantisation → reading`
 //!
 //! `coulomb_friction` acts inside the physics (Rapier's per-DoF dry friction) and is applied by
-//! the world. Every effect has an `enabled` flag, so a per-joint entry can switch off what the
+//! the world, as is a `backlash` with `after_motor = true`: play between the motor and the link
+//! instead of before the servo (the world keeps the motor's angle; see `World`). Every effect has an `enabled` flag, so a per-joint entry can switch off what the
 //! default set switches on. Adding an effect means: a config struct here, a field in
 //! [`EffectSet`], and its stage in [`JointActuator`]; the world does not change.
 //!
@@ -72,6 +73,11 @@ pub struct Backlash {
     pub enabled: bool,
     /// Total play, rad.
     pub width_rad: f64,
+    /// Where the play sits: `false` (default) between the command and the servo (the target
+    /// follows the command once the play is taken up); `true` between the motor and the link
+    /// (the link is dragged by the servo's output and stays where it was left).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub after_motor: bool,
 }
 
 /// Dry (Coulomb) friction in the joint, in one of two forms (they add when both are given).
@@ -289,6 +295,9 @@ pub struct JointActuator {
     pub friction_torque: f64,
     /// Friction through the servo, rad (see [`CoulombFriction`]; applied by the world).
     pub stiction_rad: f64,
+    /// Half the play between the motor and the link, rad (a [`Backlash`] with `after_motor`;
+    /// applied by the world, which keeps the motor's own angle).
+    pub play_after_half_rad: f64,
     // state
     pending: VecDeque<(u64, f64)>,
     history: VecDeque<f64>,
@@ -329,7 +338,12 @@ impl JointActuator {
             half_play: effects
                 .backlash
                 .as_ref()
-                .filter(|b| b.enabled)
+                .filter(|b| b.enabled && !b.after_motor)
+                .map_or(0.0, |b| 0.5 * b.width_rad),
+            play_after_half_rad: effects
+                .backlash
+                .as_ref()
+                .filter(|b| b.enabled && b.after_motor)
                 .map_or(0.0, |b| 0.5 * b.width_rad),
             offset: effects
                 .sensor_offset
@@ -520,6 +534,7 @@ mod tests {
             backlash: Some(Backlash {
                 enabled: true,
                 width_rad: 0.1,
+                after_motor: false,
             }),
             ..Default::default()
         };

@@ -121,6 +121,13 @@ pub struct World {
     stick_at: JointArray,
     /// Whether any joint has friction through the servo (read once, not per step).
     has_stiction: bool,
+    /// Play after the motor: the motor's own angle and speed …
+    motor_angle: JointArray,
+    motor_speed: JointArray,
+    /// … and which side of the play it bears on (+1, −1; 0 = free inside the play).
+    play_side: JointArray,
+    /// Whether any joint has play after the motor.
+    has_play_after: bool,
     stand: JointArray,
     targets: JointArray,
     commands: JointArray,
@@ -271,6 +278,7 @@ impl World {
         }
         stand[Joint::RHipYawPitch.index()] = stand[Joint::LHipYawPitch.index()];
         let has_stiction = actuators.iter().any(|a| a.stiction_rad > 0.0);
+        let has_play_after = actuators.iter().any(|a| a.play_after_half_rad > 0.0);
         let mut world = World {
             cfg: cfg.clone(),
             desc,
@@ -292,6 +300,10 @@ impl World {
             slip: [0.0; NUM_JOINTS],
             stick_at: stand,
             has_stiction,
+            motor_angle: stand,
+            motor_speed: [0.0; NUM_JOINTS],
+            play_side: [0.0; NUM_JOINTS],
+            has_play_after,
             stand,
             targets: stand,
             commands: stand,
@@ -340,6 +352,9 @@ impl World {
         self.commands = self.stand;
         self.slip = [0.0; NUM_JOINTS];
         self.stick_at = self.stand;
+        self.motor_angle = self.stand;
+        self.motor_speed = [0.0; NUM_JOINTS];
+        self.play_side = [0.0; NUM_JOINTS];
         self.servos_on = true;
         self.suspended = false;
         self.step_index = 0;
@@ -603,7 +618,7 @@ impl World {
     }
 
     fn physics_step(&mut self, dt: f64) -> Result<()> {
-        let (q_now, v_now) = if self.has_stiction {
+        let (q_now, v_now) = if self.has_stiction || self.has_play_after {
             (self.true_joint_angles(), self.joint_velocities())
         } else {
             ([0.0; NUM_JOINTS], [0.0; NUM_JOINTS])
@@ -648,11 +663,42 @@ impl World {
             }
             let g = self.cfg.gains_for(j);
             let k = self.servo_scale[j.index()];
-            let (kp, kd) = if self.servos_on {
+            let (mut kp, kd) = if self.servos_on {
                 (k * g.kp_nm_per_rad, k * g.kd_nms_per_rad)
             } else {
                 (0.0, 0.0)
             };
+            let h = self.actuators[j.index()].play_after_half_rad;
+            if h > 0.0 && self.servos_on {
+                let i = j.index();
+                let limit = g.torque_limit_factor * self.desc.spec(j).effort;
+                let play = PlayAfterMotor {
+                    half_rad: h,
+                    kp,
+                    kd,
+                    limit_nm: limit,
+                    rotor_kg_m2: self.cfg.physics.armature_kg_m2.max(1e-5),
+                };
+                let (side, m, mv) = play.step(
+                    self.play_side[i],
+                    self.motor_angle[i],
+                    self.motor_speed[i],
+                    target,
+                    q_now[i],
+                    v_now[i],
+                    dt,
+                );
+                (self.play_side[i], self.motor_angle[i], self.motor_speed[i]) = (side, m, mv);
+                if side == 0.0 {
+                    // the link is free inside the play, slowed only by the drag of its bearing
+                    // and gears (taken as the servo's damping): unloaded it stays where the
+                    // motor left it, loaded it sinks onto the motor
+                    kp = 0.0;
+                } else {
+                    // the servo drives the link through the motor bearing on it
+                    target -= side * h;
+                }
+            }
             let link = mb.link_mut(id).expect("link");
             link.joint.data.set_motor_position(
                 JointAxis::AngX,
@@ -1075,5 +1121,66 @@ impl World {
     /// the servos on; the ball is placed by the caller.
     pub fn robot_foot_positions(&self) -> [Vector3<f64>; 2] {
         self.sole_poses().map(|p| p.translation.vector)
+    }
+}
+
+/// Play between a position servo's motor and its link (a `backlash` with `after_motor`): the motor
+/// is a rotor of its own, driven by the servo; it drives the link only while bearing on one side
+/// of the play, and the link moves freely (under its own load) while the motor crosses the play.
+#[derive(Clone, Copy, Debug)]
+struct PlayAfterMotor {
+    half_rad: f64,
+    kp: f64,
+    kd: f64,
+    limit_nm: f64,
+    rotor_kg_m2: f64,
+}
+
+impl PlayAfterMotor {
+    /// One physics step of `dt`: from the side the motor bears on (+1, −1, 0 = free), its angle
+    /// and speed, the servo target and the link's angle and speed, returns the new side, motor
+    /// angle and speed. While bearing, the motor moves with the link; it lets go when the servo
+    /// pulls it off the link, then turns on its own (semi-implicit substeps) until it meets
+    /// either side of the play again.
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &self,
+        side: f64,
+        motor: f64,
+        speed: f64,
+        target: f64,
+        q: f64,
+        v: f64,
+        dt: f64,
+    ) -> (f64, f64, f64) {
+        let torque = |m: f64, w: f64| {
+            (self.kp * (target - m) - self.kd * w).clamp(-self.limit_nm, self.limit_nm)
+        };
+        if side != 0.0 {
+            let m = q + side * self.half_rad;
+            if torque(m, v) * side >= 0.0 {
+                return (side, m, v);
+            }
+        }
+        let (mut m, mut w) = if side != 0.0 {
+            (q + side * self.half_rad, v)
+        } else {
+            (motor, speed)
+        };
+        let n = (dt / 2.5e-4).ceil().max(1.0) as usize;
+        let hs = dt / n as f64;
+        for _ in 0..n {
+            w += hs * torque(m, w) / self.rotor_kg_m2;
+            m += hs * w;
+        }
+        // the link's angle at the end of the step, as far as this step can tell
+        let q_next = q + v * dt;
+        if m - q_next >= self.half_rad {
+            (1.0, q_next + self.half_rad, v)
+        } else if q_next - m >= self.half_rad {
+            (-1.0, q_next - self.half_rad, v)
+        } else {
+            (0.0, m, w)
+        }
     }
 }

@@ -210,13 +210,24 @@ pub fn fit(
     if sizes.is_empty() || base_has(&start, spec.effect) {
         return fit_with(&start, disc, segs, spec, seed, 400);
     }
+    // play may sit before the servo or after the motor: both placements start from each size
+    let places: &[bool] = if spec.effect == Some(Effect::Backlash) {
+        &[false, true]
+    } else {
+        &[false]
+    };
     let mut best: Option<(JointModel, f64)> = None;
-    for (i, &w) in sizes.iter().enumerate() {
+    for (i, (&w, &after)) in sizes
+        .iter()
+        .flat_map(|w| places.iter().map(move |a| (w, a)))
+        .enumerate()
+    {
         let mut m = start.clone();
         if spec.effect == Some(Effect::Backlash) {
             m.effects.backlash = Some(Backlash {
                 enabled: true,
                 width_rad: w,
+                after_motor: after,
             });
         } else {
             m.effects.coulomb_friction = Some(CoulombFriction {
@@ -365,6 +376,11 @@ fn fit_with(
                 m.effects.backlash = Some(Backlash {
                     enabled: true,
                     width_rad: v.abs(),
+                    after_motor: start
+                        .effects
+                        .backlash
+                        .as_ref()
+                        .is_some_and(|b| b.after_motor),
                 })
             }
             Some(Effect::CoulombFriction) => {

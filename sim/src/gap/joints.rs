@@ -507,7 +507,7 @@ fn assemble(
         let (j0, s0) = g.members[0];
         let st = &results[j0].steps[s0];
         let evidence = format!(
-            "{}: {}; fitted {} cuts its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}",
+            "{}: {}; fitted {}{} cuts its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}",
             results[j0].joint.name(),
             results[j0].features_before.summary(),
             st.params
@@ -515,6 +515,11 @@ fn assemble(
                 .map(|(k, v)| format!("{k} = {v:.4}"))
                 .collect::<Vec<_>>()
                 .join(", "),
+            match (&st.model.effects.backlash, st.effect) {
+                (Some(b), Effect::Backlash) if b.after_motor => " (play after the motor)",
+                (Some(_), Effect::Backlash) => " (play before the servo)",
+                _ => "",
+            },
             rmse_deg(st.heldout_sse_before, st.heldout_n),
             rmse_deg(st.heldout_sse_after, st.heldout_n),
             st.delta_bic,

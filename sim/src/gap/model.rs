@@ -286,20 +286,17 @@ mod tests {
         k.effects.backlash = Some(crate::effects::Backlash {
             enabled: true,
             width_rad: 0.02,
+            after_motor: true,
         });
         k.motor.t_s = 0.025;
         m.set_joint_model(Joint::LKneePitch, &k);
         let back = ModelFile::parse(&m.to_toml(), "x.toml").unwrap();
         assert_eq!(back.joint_model(Joint::LKneePitch).unwrap(), k);
         let cfg = back.apply_to_world(&WorldConfig::embedded());
-        assert_eq!(
-            cfg.effects_for(Joint::LKneePitch)
-                .backlash
-                .unwrap()
-                .width_rad,
-            0.02
-        );
-        crate::World::new(&cfg).unwrap();
+        let play = cfg.effects_for(Joint::LKneePitch).backlash.unwrap();
+        assert_eq!((play.width_rad, play.after_motor), (0.02, true));
+        let mut w = crate::World::new(&cfg).unwrap();
+        w.control_step(&w.stand_pose().clone()).unwrap();
     }
 
     #[test]

@@ -171,6 +171,7 @@ pub fn apply(cfg: &mut WorldConfig, h: &HiddenEffect) {
             only.backlash = Some(Backlash {
                 enabled: true,
                 width_rad: p("width_rad"),
+                after_motor: false,
             })
         }
         Effect::CoulombFriction => {

@@ -54,10 +54,12 @@ impl JointModel {
             .map_or((self.motor.v_max_rad_s, self.motor.v_max_rad_s), |v| {
                 (v.v_pos_rad_s, v.v_neg_rad_s)
             });
-        let half_play = e
-            .backlash
-            .as_ref()
-            .filter(|b| b.enabled)
+        let play = e.backlash.as_ref().filter(|b| b.enabled);
+        let half_play = play
+            .filter(|b| !b.after_motor)
+            .map_or(0.0, |b| 0.5 * b.width_rad);
+        let half_play_out = play
+            .filter(|b| b.after_motor)
             .map_or(0.0, |b| 0.5 * b.width_rad);
         let offset = e
             .sensor_offset
@@ -107,7 +109,7 @@ impl JointModel {
         // state: angle y, x = T·ẏ, and the play's output (the target the lag sees)
         let (mut y, mut x, mut target) = (q0, 0.0f64, q0);
         let inv_t = 1.0 / p.t_s;
-        let run = |u: f64, dt: f64, y: &mut f64, x: &mut f64, tgt: &mut f64| {
+        let run = |u: f64, dt: f64, y: &mut f64, x: &mut f64, tgt: &mut f64, lnk: &mut f64| {
             if dt <= 0.0 {
                 return;
             }
@@ -147,26 +149,42 @@ impl JointModel {
                 let v = (*x * inv_t).clamp(-v_neg, v_pos);
                 *x = v * p.t_s;
                 *y += h * v;
+                // play after the motor: the link is dragged by the motor's output and stays
+                // where it was left until the motor comes back across the play
+                if *y - *lnk > half_play_out {
+                    *lnk = *y - half_play_out;
+                } else if *lnk - *y > half_play_out {
+                    *lnk = *y + half_play_out;
+                }
             }
         };
+        let mut link = q0;
         let mut out = Vec::with_capacity(commands.len());
-        out.push(read(y));
+        out.push(read(link));
         for i in 1..commands.len() as isize {
             let a = input(i - 2 - whole);
             let b = input(i - 1 - whole);
             if frac > 1e-9 {
-                run(a, frac * disc.control_dt, &mut y, &mut x, &mut target);
+                run(
+                    a,
+                    frac * disc.control_dt,
+                    &mut y,
+                    &mut x,
+                    &mut target,
+                    &mut link,
+                );
                 run(
                     b,
                     (1.0 - frac) * disc.control_dt,
                     &mut y,
                     &mut x,
                     &mut target,
+                    &mut link,
                 );
             } else {
-                run(b, disc.control_dt, &mut y, &mut x, &mut target);
+                run(b, disc.control_dt, &mut y, &mut x, &mut target, &mut link);
             }
-            out.push(read(y));
+            out.push(read(link));
         }
         out
     }
@@ -316,6 +334,7 @@ mod tests {
             backlash: Some(Backlash {
                 enabled: true,
                 width_rad: 0.02,
+                after_motor: false,
             }),
             ..Default::default()
         });
@@ -331,5 +350,49 @@ mod tests {
             b[89],
             base[89]
         );
+    }
+
+    #[test]
+    fn play_after_the_motor_keeps_the_link_where_an_overshooting_motor_left_it() {
+        // a lightly damped motor overshoots a 0.3 rad step by ~0.09; with 0.2 rad of play after
+        // it the link is dragged up to the peak less half the play and stays there as the motor
+        // settles (it swings back by less than the play); play before the lag instead ends half
+        // the play short of the command
+        let m = MotorParams {
+            d: 0.35,
+            v_max_rad_s: 50.0,
+            ..motor()
+        };
+        let u = steps();
+        let run = |after: bool| {
+            JointModel {
+                motor: m,
+                effects: EffectSet {
+                    backlash: Some(Backlash {
+                        enabled: true,
+                        width_rad: 0.2,
+                        after_motor: after,
+                    }),
+                    ..Default::default()
+                },
+            }
+            .predict(&Discretisation::default(), &u, 0.1)
+        };
+        let free = JointModel::plain(m).predict(&Discretisation::default(), &u, 0.1);
+        let peak = free[10..50].iter().cloned().fold(f64::MIN, f64::max);
+        assert!(peak > 0.45, "the motor overshoots: peak {peak}");
+        let after = run(true);
+        let before = run(false);
+        // tolerance 3e-3 rad: the motor's true peak falls between two 10 ms readings (up to
+        // ½·ÿ·(5 ms)² ≈ 2.8e-3 rad above the sampled one at this T and overshoot)
+        assert!(
+            (after[49] - (peak - 0.1)).abs() < 3e-3,
+            "{} vs {}",
+            after[49],
+            peak - 0.1
+        );
+        assert!((before[49] - 0.3).abs() < 1e-3, "{}", before[49]);
+        // nothing of this without play: the motor itself settles on the command
+        assert!((free[49] - 0.4).abs() < 1e-3, "{}", free[49]);
     }
 }
