@@ -130,6 +130,15 @@ fn gear_play_is_named_as_a_stick_band_and_the_evidence_names_the_look_alike() {
             "{}",
             f.evidence
         );
+    } else {
+        // the fit tries play before the servo and after the motor; this robot's sits before
+        let play = a.model_out.effects_for(h.joint).backlash.unwrap();
+        assert!(!play.after_motor, "{}", f.evidence);
+        assert!(
+            f.evidence.contains("play before the servo"),
+            "{}",
+            f.evidence
+        );
     }
 }
 
@@ -146,12 +155,13 @@ fn on_data_from_another_generator_dead_time_gain_limit_and_offset_are_named_with
     // name counts. Set 0, the first dead-time set, is a miss of the benchmark
     // table (its delay gains 0.077° against the 0.08° minimum) and so is not in this guard; the
     // load sag's offsets on other joints are not asserted either (README)
-    use nao_kick_sim::gap::bench::run_independent_case;
+    use nao_kick_sim::gap::bench::{inspect_case, Source};
     use nao_kick_sim::gap::fit::Effect;
     let opts = GapOptions::default();
+    let base = WorldConfig::embedded();
     let mut kinds = vec![];
     for idx in [5usize, 7, 12] {
-        let (_, sc) = run_independent_case(idx, false, 1, &opts).unwrap();
+        let (_, a, sc) = inspect_case(&base, Source::Independent, idx, false, 1, &opts).unwrap();
         for (h, err) in sc.hidden.iter().zip(&sc.param_error) {
             kinds.push(h.effect);
             let named = |e: &str| {
@@ -179,6 +189,15 @@ fn on_data_from_another_generator_dead_time_gain_limit_and_offset_are_named_with
                         "case {idx}: {} parameter error {err:?}",
                         h.effect.name()
                     );
+                    if h.effect == Effect::Backlash {
+                        // and the model it writes places the play where this generator has it
+                        let play = a.model_out.effects_for(h.joint).backlash;
+                        assert!(
+                            play.as_ref().is_some_and(|b| b.after_motor),
+                            "case {idx}: play on {} placed {play:?}",
+                            h.joint.name()
+                        );
+                    }
                 }
             }
         }
