@@ -313,9 +313,14 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
             .iter()
             .map(|c| {
                 format!(
-                    "r{} {} {:.2}/{:.0}{}",
+                    "r{} {}{} {:.2}/{:.0}{}",
                     c.round,
                     c.effect.name(),
+                    match (c.effect.name(), c.after_motor) {
+                        ("backlash", true) => " (after the motor)",
+                        ("backlash", false) => " (before the servo)",
+                        _ => "",
+                    },
                     c.heldout_ratio,
                     c.delta_bic,
                     if c.passed { " ✓" } else { "" }

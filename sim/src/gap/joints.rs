@@ -63,6 +63,8 @@ pub struct Candidate {
     pub heldout_ratio: f64,
     /// Whether it passed both tests.
     pub passed: bool,
+    /// For `backlash`: whether the fit placed the play after the motor.
+    pub after_motor: bool,
 }
 
 /// Everything the workflow learnt about one joint.
@@ -360,6 +362,8 @@ fn search_joint(
                 delta_bic: dbic,
                 heldout_ratio: ratio,
                 passed,
+                after_motor: eff == Effect::Backlash
+                    && m1.effects.backlash.as_ref().is_some_and(|b| b.after_motor),
             });
             if passed {
                 // choose by held-out error with the parameter penalty
