@@ -403,9 +403,9 @@ fn hold(
 
 #[test]
 fn play_after_the_motor_leaves_the_link_where_the_motor_let_go_of_it() {
-    // hung up at a thousandth of g, so that hardly anything but the motor moves the link
-    // (gravity must be positive); LAnkleRoll has
-    // 0.06 rad of play between motor and link, RAnkleRoll none and gets the same commands
+    // hung up at a thousandth of g (gravity must be positive), so that hardly anything but the
+    // motor moves the link; LAnkleRoll has 0.06 rad of play between motor and link, RAnkleRoll
+    // none and gets the same commands
     let text = DEFAULT_WORLD_TOML
         .replacen("gravity_m_s2 = 9.81", "gravity_m_s2 = 0.00981", 1)
         .replacen(
@@ -473,14 +473,20 @@ fn under_load_a_link_with_play_after_the_motor_follows_the_motor_back_through_th
         let (a, _) = hold(&mut w, &cmd, 80, j, j);
         cmd[j.index()] = q0 + 0.22;
         let (b, _) = hold(&mut w, &cmd, 80, j, j);
-        (a, b)
+        (a, b, w.servo_torques()[j.index()])
     };
-    let (a, b) = with(true);
+    let (a, b, tau_after) = with(true);
     // tolerance 0.006 rad: the 0.1° sensor step plus the change of the weight's sag over 0.03 rad
     assert!(
         (a - b - 0.03).abs() < 0.006,
         "play after the motor: {a} → {b}"
     );
-    let (a, b) = with(false);
+    let (a, b, tau_before) = with(false);
     assert!((a - b).abs() < 0.004, "play before the servo: {a} → {b}");
+    // either way the servo holds the same leg up, and the torque it reports says so (tolerance
+    // 0.1 N·m: the two hold it 0.03 rad apart, where the weight's torque differs by less)
+    assert!(
+        (tau_after - tau_before).abs() < 0.1,
+        "{tau_after} vs {tau_before} N·m"
+    );
 }

@@ -11,8 +11,9 @@
 //!
 //! `coulomb_friction` acts inside the physics (Rapier's per-DoF dry friction) and is applied by
 //! the world, as is a `backlash` with `after_motor = true`: play between the motor and the link
-//! instead of before the servo (the world keeps the motor's angle; see `World`). Every effect has an `enabled` flag, so a per-joint entry can switch off what the
-//! default set switches on. Adding an effect means: a config struct here, a field in
+//! instead of before the servo (the world keeps the motor's own angle). Every effect has an
+//! `enabled` flag, so a per-joint entry can switch off what the default set switches on. Adding
+//! an effect on the command or sensor path means: a config struct here, a field in
 //! [`EffectSet`], and its stage in [`JointActuator`]; the world does not change.
 //!
 //! **Dead time convention.** `delay_s` is the dead time as a robot log shows it: the time from the

@@ -159,6 +159,11 @@ impl RobotDescription {
     pub fn spec(&self, j: Joint) -> &JointSpec {
         &self.joints[j.index()]
     }
+
+    /// The servo's torque limit on joint `j`, N·m: the config's factor times the URDF effort.
+    pub fn torque_limit(&self, cfg: &WorldConfig, j: Joint) -> f64 {
+        cfg.gains_for(j).torque_limit_factor * self.spec(j).effort
+    }
 }
 
 /// Pose of every link of the subtrees under `roots` in the torso frame, at the stand angles.
@@ -442,7 +447,7 @@ pub fn insert_robot(
             continue; // driven through the coupling
         }
         let g = cfg.gains_for(j);
-        let limit = g.torque_limit_factor * desc.spec(j).effort;
+        let limit = desc.torque_limit(cfg, j);
         link.joint
             .data
             .set_motor_model(JointAxis::AngX, MotorModel::ForceBased)

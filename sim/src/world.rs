@@ -671,12 +671,11 @@ impl World {
             let h = self.actuators[j.index()].play_after_half_rad;
             if h > 0.0 && self.servos_on {
                 let i = j.index();
-                let limit = g.torque_limit_factor * self.desc.spec(j).effort;
                 let play = PlayAfterMotor {
                     half_rad: h,
                     kp,
                     kd,
-                    limit_nm: limit,
+                    limit_nm: self.desc.torque_limit(&self.cfg, j),
                     rotor_kg_m2: self.cfg.physics.armature_kg_m2.max(1e-5),
                 };
                 let (side, m, mv) = play.step(
@@ -908,12 +907,18 @@ impl World {
                 continue;
             }
             let g = self.cfg.gains_for(j);
-            let limit = g.torque_limit_factor * self.desc.spec(j).effort;
+            let limit = self.desc.torque_limit(&self.cfg, j);
             let i = j.index();
             let k = self.servo_scale[i];
-            tau[i] = (k * g.kp_nm_per_rad * (self.targets[i] - q[i])
-                - k * g.kd_nms_per_rad * qd[i])
-                .clamp(-limit, limit);
+            // with play after the motor the servo acts through the side the motor bears on,
+            // and a link free inside the play feels only the drag
+            let h = self.actuators[i].play_after_half_rad;
+            let (kp, target) = if h > 0.0 && self.play_side[i] == 0.0 {
+                (0.0, 0.0)
+            } else {
+                (k * g.kp_nm_per_rad, self.targets[i] - self.play_side[i] * h)
+            };
+            tau[i] = (kp * (target - q[i]) - k * g.kd_nms_per_rad * qd[i]).clamp(-limit, limit);
         }
         tau
     }
