@@ -10,7 +10,7 @@ use nao_kick_sim::gap::GapOptions;
 use nao_kick_sim::WorldConfig;
 
 #[test]
-fn the_papers_story_names_a_dead_time_near_30_ms_that_the_model_lacked() {
+fn the_papers_story_names_one_dead_time_near_30_ms_on_every_joint_and_the_gap_shrinks_5x() {
     let cfg = WorldConfig::embedded();
     let rec = nao_kick_sim::gap::synth::demo_recording(&cfg, 1).unwrap();
     let model = ModelFile::default_model().without_dead_time();
@@ -18,16 +18,34 @@ fn the_papers_story_names_a_dead_time_near_30_ms_that_the_model_lacked() {
     let f = &a.report.findings[0];
     assert_eq!(f.effect, "delay");
     // tolerance 20 %: the simulated servo is a PD loop on an inertia, not the model's PT2, so
-    // the fitted dead time absorbs a few ms of the servo's own lag
+    // a joint's fitted dead time absorbs a few ms of the servo's own lag (the common one is
+    // their median)
     let d = f.params["delay_s"];
     assert!((d - 0.03).abs() <= 0.006, "delay {d}");
-    assert!(f.joints.len() >= 5, "{:?}", f.joints);
-    assert!(
-        f.heldout_rmse_before / f.heldout_rmse_after >= 4.0,
-        "{} → {}",
-        f.heldout_rmse_before,
-        f.heldout_rmse_after
+    let recorded: Vec<String> = a
+        .joints
+        .iter()
+        .map(|j| j.joint.name().to_string())
+        .collect();
+    assert_eq!(
+        f.joints.len(),
+        recorded.len(),
+        "{:?} of {recorded:?}",
+        f.joints
     );
+    // no joint got a dead time of its own beside the common one
+    assert_eq!(
+        a.report
+            .findings
+            .iter()
+            .filter(|f| f.effect == "delay")
+            .count(),
+        1,
+        "{:?}",
+        a.report.findings
+    );
+    let shrink = a.report.baseline.heldout_rmse / a.report.final_.heldout_rmse;
+    assert!(shrink >= 5.0, "held-out gap shrinks only {shrink:.2}×");
 }
 
 #[test]

@@ -146,6 +146,9 @@ pub struct FitSpec {
     pub delay: bool,
     /// The effect whose parameters are fitted on top of the motor's.
     pub effect: Option<Effect>,
+    /// The joint's own dead time, found in an earlier round, stays free: refitted from where
+    /// it is (no scan over ticks) together with what else the fit leaves free.
+    pub refit_delay: bool,
 }
 
 /// Fits `spec`'s free parameters of `base` to `segs`; returns the fitted model and its SSE.
@@ -176,6 +179,7 @@ pub fn fit(
                     FitSpec {
                         delay: false,
                         effect: None,
+                        refit_delay: false,
                     },
                     seed ^ k ^ ((i as u64) << 20),
                     60,
@@ -262,7 +266,7 @@ fn fit_with(
 ) -> (JointModel, f64) {
     let start = start.clone();
     let asym = start.effects.velocity_limit.is_some() || spec.effect == Some(Effect::VelocityLimit);
-    let fit_delay = spec.delay || spec.effect == Some(Effect::Delay);
+    let fit_delay = spec.delay || spec.effect == Some(Effect::Delay) || spec.refit_delay;
     // parameter vector: x0 + scale·z
     let mut x0 = vec![start.motor.t_s.ln(), start.motor.d.ln()];
     let mut scale = vec![0.4, 0.4];

@@ -43,6 +43,9 @@ pub struct Step {
     pub train_rmse_deg: (f64, f64),
     /// A candidate that explains the data nearly as well (held-out ratio within 15 %).
     pub runner_up: Option<(Effect, f64)>,
+    /// A dead time common to the joints (the model had none): the median of the joints' own
+    /// fits, set on this joint with its motor refitted.
+    pub common: bool,
     /// The model after the step.
     #[serde(skip)]
     pub model: JointModel,
@@ -221,8 +224,8 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
         .map_err(|e| SimError::InvalidInput(format!("thread pool: {e}")))?;
     let seed = opts.seed;
     // 2. calibration: first each joint with its own dead time, the robot's is their median
-    let (robot_delay, calibrated): (Option<f64>, Vec<JointModel>) = pool.install(|| {
-        let robot_delay = if has_delay {
+    let (robot_delay, calibrated): (f64, Vec<JointModel>) = pool.install(|| {
+        let robot_delay = {
             let mut ds: Vec<f64> = data
                 .par_iter()
                 .zip(&input)
@@ -234,6 +237,7 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                         FitSpec {
                             delay: true,
                             effect: None,
+                            refit_delay: false,
                         },
                         joint_seed(seed, d.joint, 1),
                     )
@@ -241,17 +245,15 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                     .delay_s()
                 })
                 .collect();
-            Some(median(&mut ds))
-        } else {
-            None
+            median(&mut ds)
         };
         let cal = data
             .par_iter()
             .zip(&input)
             .map(|(d, m)| {
                 let mut m = m.clone();
-                if let Some(rd) = robot_delay {
-                    super::fit::set_delay(&mut m, rd);
+                if has_delay {
+                    super::fit::set_delay(&mut m, robot_delay);
                 }
                 fit(
                     &m,
@@ -260,6 +262,7 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                     FitSpec {
                         delay: false,
                         effect: None,
+                        refit_delay: false,
                     },
                     joint_seed(seed, d.joint, 2),
                 )
@@ -268,16 +271,123 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
             .collect();
         (robot_delay, cal)
     });
+    // a model without dead time: the joints' common one (their median) is the first candidate
+    // of every joint, as the paper found it common to healthy motors
+    let (robot_delay, common) = if has_delay {
+        (Some(robot_delay), vec![])
+    } else {
+        let mut c: Vec<CommonDelay> = pool.install(|| {
+            data.par_iter()
+                .zip(&calibrated)
+                .map(|(d, m)| common_delay(d, m, robot_delay, &disc, opts))
+                .collect()
+        });
+        // one parameter for the robot, so one test on all joints where it helps: pooled
+        // training BIC with a single penalty; each such joint must also gain on its held-out
+        // trials as any finding must
+        let helps = |c: &CommonDelay| {
+            let before = rmse_deg(c.test_before, c.test.1);
+            let after = rmse_deg(c.test.0, c.test.1);
+            c.train.0 < c.train_before
+                && before >= opts.floor
+                && after <= opts.heldout_ratio * before
+                && before - after >= opts.min_gain
+        };
+        let (mut ll, mut ne) = (0.0, 0.0);
+        for c in c.iter().filter(|c| helps(c)) {
+            ll += c.n_eff * (c.train.0.max(1e-300) / c.train_before.max(1e-300)).ln();
+            ne += c.n_eff;
+        }
+        let pooled = ll + if ne > 0.0 { ne.ln() } else { 0.0 };
+        let accept = ne > 0.0 && pooled < -opts.bic_threshold;
+        for x in c.iter_mut() {
+            x.accepted = accept && helps(x);
+            x.delta_bic = pooled;
+        }
+        (None, c)
+    };
     // 3–4. per joint: features and the search
     let results: Vec<JointResult> = pool.install(|| {
         data.par_iter()
             .zip(input.par_iter().zip(calibrated.par_iter()))
-            .map(|(d, (m_in, m_cal))| search_joint(d, m_in, m_cal, &disc, dt, opts, has_delay))
+            .zip(
+                data.par_iter()
+                    .map(|d| common.iter().find(|c| c.joint == d.joint)),
+            )
+            .map(|((d, (m_in, m_cal)), c)| {
+                search_joint(d, m_in, m_cal, &disc, dt, opts, has_delay, c)
+            })
             .collect()
     });
     Ok(assemble(model, data, results, robot_delay, &disc))
 }
 
+/// A dead time common to the joints, tried on one joint of a model that has none.
+#[derive(Clone, Debug)]
+pub struct CommonDelay {
+    /// The joint.
+    pub joint: Joint,
+    /// The calibrated model with the common dead time and its motor refitted.
+    pub model: JointModel,
+    /// Training SSE and samples with it.
+    pub train: (f64, usize),
+    /// Training SSE of the calibrated model.
+    pub train_before: f64,
+    /// Held-out SSE and samples with it.
+    pub test: (f64, usize),
+    /// Held-out SSE of the calibrated model.
+    pub test_before: f64,
+    /// Effective sample count of the calibrated residual.
+    pub n_eff: f64,
+    /// The pooled training ΔBIC over the joints it helps.
+    pub delta_bic: f64,
+    /// Set on this joint.
+    pub accepted: bool,
+}
+
+fn effective_n(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> f64 {
+    let rho = lag1_autocorrelation(&residuals(m, disc, segs));
+    let n = sse(m, disc, segs).1 as f64;
+    (n * (1.0 - rho) / (1.0 + rho)).clamp(20.0_f64.min(n), n)
+}
+
+fn common_delay(
+    d: &JointData,
+    m_cal: &JointModel,
+    dc: f64,
+    disc: &Discretisation,
+    opts: &GapOptions,
+) -> CommonDelay {
+    let mut m = m_cal.clone();
+    super::fit::set_delay(&mut m, dc);
+    let (m1, s1) = fit(
+        &m,
+        disc,
+        &d.train,
+        FitSpec {
+            delay: false,
+            effect: None,
+            refit_delay: false,
+        },
+        joint_seed(opts.seed, d.joint, 3),
+    );
+    let (s0, n) = sse(m_cal, disc, &d.train);
+    let (t0, _) = sse(m_cal, disc, &d.test);
+    let test = sse(&m1, disc, &d.test);
+    CommonDelay {
+        joint: d.joint,
+        train: (s1, n),
+        train_before: s0,
+        test,
+        test_before: t0,
+        n_eff: effective_n(m_cal, disc, &d.train),
+        delta_bic: 0.0,
+        accepted: false,
+        model: m1,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 fn search_joint(
     d: &JointData,
     m_in: &JointModel,
@@ -286,6 +396,7 @@ fn search_joint(
     dt: f64,
     opts: &GapOptions,
     has_delay: bool,
+    common: Option<&CommonDelay>,
 ) -> JointResult {
     let res0 = residuals(m_cal, disc, &d.train);
     let features_before = features(&d.train, &res0, dt);
@@ -298,10 +409,40 @@ fn search_joint(
     let mut steps: Vec<Step> = vec![];
     let mut candidates: Vec<Candidate> = vec![];
     let calibrated_rmse = pair(m_cal, disc, d);
+    if let Some(c) = common {
+        candidates.push(Candidate {
+            round: 0,
+            effect: Effect::Delay,
+            params: Effect::Delay.params_of(&c.model),
+            delta_bic: c.delta_bic,
+            heldout_ratio: (c.test.0 / c.test_before.max(1e-300)).sqrt(),
+            passed: c.accepted,
+            after_motor: false,
+        });
+        if c.accepted {
+            steps.push(Step {
+                effect: Effect::Delay,
+                params: Effect::Delay.params_of(&c.model),
+                heldout_sse_before: cur_test,
+                heldout_sse_after: c.test.0,
+                heldout_n: n_test,
+                delta_bic: c.delta_bic,
+                train_rmse_deg: (rmse_deg(cur_train, n), rmse_deg(c.train.0, n)),
+                runner_up: None,
+                common: true,
+                model: c.model.clone(),
+            });
+            current = c.model.clone();
+            cur_train = c.train.0;
+            cur_test = c.test.0;
+        }
+    }
+    let has_delay = has_delay || !steps.is_empty();
     for round in 0..opts.max_effects_per_joint {
         if rmse_deg(cur_test, n_test) < opts.floor {
             break;
         }
+        let delay_found = steps.iter().any(|s| s.effect == Effect::Delay && !s.common);
         // the null candidate: the same model refitted from where the last step left it; if that
         // alone helps, the earlier fit had stopped short and it becomes the base to beat
         let (m_null, s_null) = fit(
@@ -311,6 +452,7 @@ fn search_joint(
             FitSpec {
                 delay: false,
                 effect: None,
+                refit_delay: delay_found,
             },
             joint_seed(opts.seed, d.joint, 9 + 10 * round as u64),
         );
@@ -321,7 +463,8 @@ fn search_joint(
         }
         let mut best: Option<(f64, Step)> = None;
         for (k, eff) in Effect::ALL.into_iter().enumerate() {
-            if steps.iter().any(|s| s.effect == eff) {
+            // each effect once; the joint's own dead time may still depart from a common one
+            if steps.iter().any(|s| s.effect == eff && !s.common) {
                 continue;
             }
             let (m1, s1) = fit(
@@ -331,6 +474,7 @@ fn search_joint(
                 FitSpec {
                     delay: false,
                     effect: Some(eff),
+                    refit_delay: delay_found,
                 },
                 joint_seed(opts.seed, d.joint, 10 + 10 * round as u64 + k as u64),
             );
@@ -380,6 +524,7 @@ fn search_joint(
                             delta_bic: dbic,
                             train_rmse_deg: (rmse_deg(cur_train, n), rmse_deg(s1, n)),
                             runner_up: None,
+                            common: false,
                             model: m1,
                         },
                     ));
@@ -399,7 +544,48 @@ fn search_joint(
                 step.runner_up = Some((r.effect, r.heldout_ratio));
             }
         }
+        if delay_found {
+            // the joint's own dead time was fitted before this effect was known: scan it again
+            // with the effect in place (one valley per tick, so a local refit cannot move it)
+            let (m2, s2) = fit(
+                &step.model,
+                disc,
+                &d.train,
+                FitSpec {
+                    delay: true,
+                    effect: None,
+                    refit_delay: false,
+                },
+                joint_seed(opts.seed, d.joint, 8 + 10 * round as u64),
+            );
+            if s2 < sse(&step.model, disc, &d.train).0 {
+                step.heldout_sse_after = sse(&m2, disc, &d.test).0;
+                step.train_rmse_deg.1 = rmse_deg(s2, n);
+                step.model = m2;
+            }
+        }
         current = step.model.clone();
+        if let Some(c) = steps
+            .iter_mut()
+            .find(|c| c.common && step.effect == Effect::Delay)
+        {
+            // the joint's own dead time replaces the common one it departs from
+            c.params = step.params.clone();
+            c.heldout_sse_after = step.heldout_sse_after;
+            c.train_rmse_deg.1 = step.train_rmse_deg.1;
+            c.delta_bic += step.delta_bic;
+            c.runner_up = step.runner_up;
+            c.common = false;
+            c.model = step.model.clone();
+            cur_train = sse(&current, disc, &d.train).0;
+            cur_test = c.heldout_sse_after;
+            continue;
+        }
+        // earlier steps' parameters the fit left free (the joint's own dead time) are now
+        // those of the joint's current model
+        for s in steps.iter_mut().filter(|s| s.effect == Effect::Delay) {
+            s.params = Effect::Delay.params_of(&current);
+        }
         cur_train = sse(&current, disc, &d.train).0;
         cur_test = step.heldout_sse_after;
         steps.push(step);
@@ -510,7 +696,21 @@ fn assemble(
         }
         let (j0, s0) = g.members[0];
         let st = &results[j0].steps[s0];
-        let evidence = format!(
+        let evidence = if st.common {
+            format!(
+                "one dead time for the robot (the model had none): the median of the joints' own \
+                 fits, delay_s = {:.4}, cuts the held-out RMSE {:.2}° → {:.2}° on {} joint(s) \
+                 (pooled training ΔBIC {:.0}); {}: {}",
+                st.params[0].1,
+                rmse_deg(sb, n),
+                rmse_deg(sa, n),
+                g.members.len(),
+                st.delta_bic,
+                results[j0].joint.name(),
+                results[j0].features_before.summary(),
+            )
+        } else {
+            format!(
             "{}: {}; fitted {}{} cuts its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}",
             results[j0].joint.name(),
             results[j0].features_before.summary(),
@@ -541,7 +741,8 @@ fn assemble(
             } else {
                 String::new()
             }
-        );
+            )
+        };
         findings.push(Finding {
             effect: g.effect.name().to_string(),
             joints: names,
