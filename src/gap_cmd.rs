@@ -76,6 +76,10 @@ pub struct GapArgs {
     /// cascade-servo generator that shares no code with the simulator.
     #[arg(long, value_enum, default_value_t = DataSource::Simulator, conflicts_with_all = ["measured", "demo"])]
     source: DataSource,
+    /// Leave out the model's multibody term (the simulated robot's leg dynamics beyond each
+    /// joint's own lag; see the README): joint models alone.
+    #[arg(long)]
+    no_multibody: bool,
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
@@ -90,6 +94,7 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
     let opts = GapOptions {
         seed: a.seed,
         threads: a.threads,
+        multibody: !a.no_multibody,
         ..Default::default()
     };
     if let Some(n) = a.benchmark {
@@ -285,6 +290,21 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
                 .join(", ")
         );
     }
+    if let Some(mb) = &an.report.calibration.multibody {
+        md.push_str(
+            "\nMultibody term (calibration, not a finding): the commands replayed on the model's \
+             hung-up robot with each recorded servo matched to the data's lag; per joint, what the \
+             simulated joint does beyond its own lag, weighted by α.\n\n\
+             | joint | kp × | kd × | α | term RMS (training, °) |\n|---|---|---|---|---|\n",
+        );
+        for (name, m) in mb {
+            let _ = writeln!(
+                md,
+                "| {name} | {:.2} | {:.2} | {:.2} | {:.3} |",
+                m.kp_scale, m.kd_scale, m.alpha, m.rms_deg
+            );
+        }
+    }
     md.push_str("\n## Where the calibrated model's error sits (training trials, RMS °)\n\n| joint | all | after steps | reversals | steady | high velocity | moving + | moving − | steady mean | slope °/rad |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for j in &an.joints {
         let f = &j.features_before;
@@ -345,8 +365,8 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
         if !j.steps.is_empty() || an.report.findings.is_empty() {
             let d = &an.data[ji];
             let seg = &d.test[0];
-            let before = j.models[1].predict(&disc, &seg.command, seg.measured[0]);
-            let after = j.models[2].predict(&disc, &seg.command, seg.measured[0]);
+            let before = seg.predict(&j.models[1], &disc);
+            let after = seg.predict(&j.models[2], &disc);
             let name = format!("joint_{}.svg", j.joint.name());
             joint_plot(
                 &out.join(&name),

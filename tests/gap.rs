@@ -68,10 +68,46 @@ fn hidden_dead_time_velocity_limit_and_offset_are_named_on_their_joints_with_the
                 sc.param_error
             );
         }
-        // a regression guard, not the 3×: a hidden dead time leaves the PD servo's own
-        // mismatch to the PT2 (≈ 0.15–0.2°) and shrinks the gap 2.3× in the benchmark's median
-        assert!(sc.shrink >= 2.0, "case {idx}: shrink {}", sc.shrink);
+        // the 3×: with the multibody term the calibrated error of an affected joint is
+        // the effect itself, the final one near the encoder's 0.03° (3.7–11× on these sets)
+        assert!(sc.shrink >= 3.0, "case {idx}: shrink {}", sc.shrink);
     }
+}
+
+#[test]
+fn the_multibody_term_takes_the_hung_legs_floor_down_to_half_and_is_no_finding() {
+    // effect-free data: whatever the calibrated joint models miss is the multibody leg (and the
+    // 0.1° encoder). Without the term hip and knee joints keep 0.1–0.5°; with it the error falls
+    // towards the encoder's 0.03°. Asked: at most half, over all joints, held out.
+    let cfg = WorldConfig::embedded();
+    let c = nao_kick_sim::gap::bench::case(&cfg, 0, true, 1);
+    let rec = nao_kick_sim::gap::synth::record(&c)
+        .unwrap()
+        .as_written()
+        .unwrap();
+    let model = ModelFile::default_model();
+    let on = analyse(&rec, &model, &GapOptions::default()).unwrap();
+    let off = analyse(
+        &rec,
+        &model,
+        &GapOptions {
+            multibody: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let (a, b) = (on.stages[1].1.heldout_rmse, off.stages[1].1.heldout_rmse);
+    assert!(
+        a <= 0.5 * b,
+        "calibrated held-out {a:.3}° with the term, {b:.3}° without"
+    );
+    // the input model is judged as given, the same either way
+    assert_eq!(on.report.baseline, off.report.baseline);
+    let mb = on.report.calibration.multibody.as_ref().expect("reported");
+    assert_eq!(mb.len(), on.joints.len());
+    assert!(mb.values().all(|m| (0.0..=1.5).contains(&m.alpha)));
+    assert!(off.report.calibration.multibody.is_none());
+    assert!(on.report.findings.is_empty(), "{:?}", on.report.findings);
 }
 
 #[test]

@@ -353,6 +353,7 @@ pub fn analyse(
             calibration: Calibration {
                 delay_s: None,
                 joints: BTreeMap::new(),
+                multibody: None,
             },
             findings,
             final_,

@@ -23,6 +23,22 @@ pub struct Segment {
     pub command: Vec<f64>,
     /// Readings, rad.
     pub measured: Vec<f64>,
+    /// What the model's multibody term adds to the joint model's prediction per tick, rad
+    /// (empty: nothing; see `gap::multibody`).
+    pub multibody: Vec<f64>,
+}
+
+impl Segment {
+    /// What `m` predicts for the readings: the joint model from the first reading, plus the
+    /// multibody term.
+    pub fn predict(&self, m: &JointModel, disc: &Discretisation) -> Vec<f64> {
+        let e0 = self.multibody.first().copied().unwrap_or(0.0);
+        let mut p = m.predict(disc, &self.command, self.measured[0] - e0);
+        for (p, e) in p.iter_mut().zip(&self.multibody) {
+            *p += e;
+        }
+        p
+    }
 }
 
 /// The catalogue of joint effects the workflow can add.
@@ -120,7 +136,7 @@ pub fn sse(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, usi
     let mut s = 0.0;
     let mut n = 0;
     for seg in segs {
-        let p = m.predict(disc, &seg.command, seg.measured[0]);
+        let p = seg.predict(m, disc);
         for i in 1..p.len() {
             s += (p[i] - seg.measured[i]).powi(2);
         }
@@ -133,7 +149,7 @@ pub fn sse(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, usi
 pub fn residuals(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> Vec<Vec<f64>> {
     segs.iter()
         .map(|seg| {
-            let p = m.predict(disc, &seg.command, seg.measured[0]);
+            let p = seg.predict(m, disc);
             seg.measured.iter().zip(&p).map(|(a, b)| a - b).collect()
         })
         .collect()
@@ -149,6 +165,15 @@ pub struct FitSpec {
     /// The joint's own dead time, found in an earlier round, stays free: refitted from where
     /// it is (no scan over ticks) together with what else the fit leaves free.
     pub refit_delay: bool,
+}
+
+impl FitSpec {
+    /// The motor's T, D, V_max alone (dead time and effects as they are).
+    pub const MOTOR: FitSpec = FitSpec {
+        delay: false,
+        effect: None,
+        refit_delay: false,
+    };
 }
 
 /// Fits `spec`'s free parameters of `base` to `segs`; returns the fitted model and its SSE.
@@ -176,11 +201,7 @@ pub fn fit(
                     &m,
                     disc,
                     segs,
-                    FitSpec {
-                        delay: false,
-                        effect: None,
-                        refit_delay: false,
-                    },
+                    FitSpec::MOTOR,
                     seed ^ k ^ ((i as u64) << 20),
                     60,
                 );

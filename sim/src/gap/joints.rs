@@ -136,6 +136,7 @@ pub fn split(rec: &Recording, every: usize) -> Result<Vec<JointData>> {
                 trial: tr.id,
                 command: s.command.clone(),
                 measured: s.measured.clone(),
+                multibody: vec![],
             };
             if i % every == every - 1 {
                 d.test.push(seg);
@@ -259,11 +260,7 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                     &m,
                     &disc,
                     &d.train,
-                    FitSpec {
-                        delay: false,
-                        effect: None,
-                        refit_delay: false,
-                    },
+                    FitSpec::MOTOR,
                     joint_seed(seed, d.joint, 2),
                 )
                 .0
@@ -271,6 +268,16 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
             .collect();
         (robot_delay, cal)
     });
+    // the model's multibody term, calibrated like T and D (not a finding)
+    let raw = data.clone();
+    let (data, calibrated, multibody) = if opts.multibody {
+        let (d, c, r) = pool.install(|| {
+            super::multibody::apply(rec, model, &data, &calibrated, opts.heldout_every, seed)
+        })?;
+        (d, c, Some(r))
+    } else {
+        (data, calibrated, None)
+    };
     // a model without dead time: the joints' common one (their median) is the first candidate
     // of every joint, as the paper found it common to healthy motors
     let (robot_delay, common) = if has_delay {
@@ -319,7 +326,28 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
             })
             .collect()
     });
-    Ok(assemble(model, data, results, robot_delay, &disc))
+    // the input model is judged as given: on the readings, without the multibody term
+    let mut results = results;
+    for (r, (d, m)) in results.iter_mut().zip(raw.iter().zip(&input)) {
+        r.baseline = pair(m, &disc, d);
+    }
+    let mut a = assemble(model, data, results, robot_delay, &disc);
+    let (mut s_tr, mut n_tr, mut s_te, mut n_te) = (0.0, 0, 0.0, 0);
+    for (d, r) in raw.iter().zip(&a.joints) {
+        let (s, n) = sse(&r.models[0], &disc, &d.train);
+        s_tr += s;
+        n_tr += n;
+        let (s, n) = sse(&r.models[0], &disc, &d.test);
+        s_te += s;
+        n_te += n;
+    }
+    a.stages[0].1 = Rmse {
+        rmse: rmse_deg(s_tr, n_tr),
+        heldout_rmse: rmse_deg(s_te, n_te),
+    };
+    a.report.calibration.multibody = multibody;
+    a.report.baseline = a.stages[0].1;
+    Ok(a)
 }
 
 /// A dead time common to the joints, tried on one joint of a model that has none.
@@ -364,11 +392,7 @@ fn common_delay(
         &m,
         disc,
         &d.train,
-        FitSpec {
-            delay: false,
-            effect: None,
-            refit_delay: false,
-        },
+        FitSpec::MOTOR,
         joint_seed(opts.seed, d.joint, 3),
     );
     let (s0, n) = sse(m_cal, disc, &d.train);
@@ -827,6 +851,7 @@ fn assemble(
                 )
             })
             .collect(),
+        multibody: None,
     };
     let report = Report {
         channel: "joints".into(),

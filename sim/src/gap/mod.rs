@@ -31,6 +31,7 @@ pub mod fit;
 pub mod independent;
 pub mod joints;
 pub mod model;
+pub mod multibody;
 pub mod synth;
 
 use serde::{Deserialize, Serialize};
@@ -67,6 +68,9 @@ pub struct Calibration {
     pub delay_s: Option<f64>,
     /// Per joint.
     pub joints: BTreeMap<String, JointCalibration>,
+    /// The model's multibody term per joint (absent when it is off, and for the ball).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub multibody: Option<BTreeMap<String, multibody::MultibodyJoint>>,
 }
 
 /// A missing effect the workflow found.
@@ -128,6 +132,8 @@ pub struct GapOptions {
     /// A joint whose calibrated held-out RMSE is below this (degrees) is at the noise floor and
     /// not searched. (The ball channel uses a fixed 2 mm for both margins.)
     pub floor: f64,
+    /// Add the model's multibody term (`gap::multibody`) to the joint models.
+    pub multibody: bool,
 }
 
 impl Default for GapOptions {
@@ -141,6 +147,7 @@ impl Default for GapOptions {
             heldout_ratio: 0.7,
             min_gain: 0.08,
             floor: 0.1,
+            multibody: true,
         }
     }
 }

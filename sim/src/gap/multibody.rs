@@ -1,0 +1,282 @@
+//! The model's multibody term. A joint model is one lag per joint; the simulated robot is a
+//! multibody leg: a step of the hip swings the knee, the leg's weight sags each servo by an amount
+//! that depends on the whole pose, and a joint's inertia changes with the others' angles. On a
+//! hung-up leg this leaves 0.1–0.5° that no per-joint effect explains, which hides small effects
+//! and caps how far a found one can shrink the gap.
+//!
+//! The term is part of the model under test, calibrated like T and D and never a finding:
+//! 1. Replay the recording's commands on the model's simulated robot, hung up (joints that are not
+//!    recorded hold the stand pose), and calibrate the joint models on its readings.
+//! 2. Scale each recorded servo's gains so that its lag matches the data's: with T ∝ √(I/kp) and
+//!    D ∝ kd/√(kp·I), kp ← kp·(T_sim/T_data)² and kd ← kd·(D_data/D_sim)·(T_sim/T_data).
+//! 3. Replay again with those gains and calibrate again. Per joint, the term is what the
+//!    simulated joint does beyond its own calibrated lag: true angle − lag prediction.
+//! 4. Scale the term per joint by α ∈ [0, 1.5], least squares on the training trials' calibrated
+//!    residual. Data that are not from a multibody leg (another generator) give α ≈ 0.
+//!
+//! The term depends only on the commands, so it is computed for held-out trials the same way.
+
+use super::fit::{fit, FitSpec, Segment};
+use super::joints::JointData;
+use super::model::ModelFile;
+use crate::config::WorldConfig;
+use crate::error::Result;
+use crate::joints::Joint;
+use crate::motor::chain::JointModel;
+use crate::motor::data::{Recording, Series, Trial};
+use crate::motor::model::Discretisation;
+use crate::world::World;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Largest change of a servo gain the matching may make (either way).
+const GAIN_SCALE_RANGE: (f64, f64) = (0.2, 5.0);
+/// Range of the per-joint weight of the term.
+const ALPHA_RANGE: (f64, f64) = (0.0, 1.5);
+
+/// What the term's calibration set for one joint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MultibodyJoint {
+    /// The simulated servo's stiffness, as a multiple of the model's.
+    pub kp_scale: f64,
+    /// Its damping, likewise.
+    pub kd_scale: f64,
+    /// Weight of the term in the joint's prediction.
+    pub alpha: f64,
+    /// RMS of the weighted term over the training trials, deg.
+    pub rms_deg: f64,
+}
+
+/// True joint angles of a replay, by (trial, joint).
+type TrueAngles = BTreeMap<(u64, Joint), Vec<f64>>;
+
+/// Replays `rec`'s commands on the hung-up robot of `cfg`: per trial the robot holds the first
+/// command for 0.6 s, then follows the commands. Returns the readings (as a recording with the
+/// same trials and joints) and the true angles.
+pub fn replay(cfg: &WorldConfig, rec: &Recording) -> Result<(Recording, TrueAngles)> {
+    let mut world = World::new(cfg)?;
+    let stand = *world.stand_pose();
+    let mut out = Recording::default();
+    let mut truth = TrueAngles::new();
+    let (l, r) = (Joint::LHipYawPitch.index(), Joint::RHipYawPitch.index());
+    for tr in &rec.trials {
+        world.reset(tr.id);
+        world.set_suspended(true);
+        let n = tr.time.len();
+        let mut cmds = vec![stand; n];
+        for (j, s) in &tr.joints {
+            for (c, v) in cmds.iter_mut().zip(&s.command) {
+                c[j.index()] = *v;
+            }
+        }
+        // one motor drives both HipYawPitch hinges
+        let right_only = tr.joints.contains_key(&Joint::RHipYawPitch)
+            && !tr.joints.contains_key(&Joint::LHipYawPitch);
+        for c in &mut cmds {
+            if right_only {
+                c[l] = c[r];
+            } else {
+                c[r] = c[l];
+            }
+        }
+        let Some(first) = cmds.first().copied() else {
+            continue;
+        };
+        for _ in 0..60 {
+            world.control_step(&first)?;
+        }
+        let mut t = Trial {
+            id: tr.id,
+            time: tr.time.clone(),
+            joints: tr.joints.keys().map(|j| (*j, Series::default())).collect(),
+        };
+        for c in &cmds {
+            let q = world.true_joint_angles();
+            let m = world.sensors().joint_angles;
+            for (j, s) in t.joints.iter_mut() {
+                s.command.push(c[j.index()]);
+                s.measured.push(m[j.index()]);
+                truth.entry((tr.id, *j)).or_default().push(q[j.index()]);
+            }
+            world.control_step(c)?;
+        }
+        out.trials.push(t);
+    }
+    Ok((out, truth))
+}
+
+/// Calibrates T, D, V_max of each joint model on `data` (dead times as given).
+fn calibrate(data: &[JointData], start: &[JointModel], seed: u64) -> Vec<JointModel> {
+    let disc = Discretisation::default();
+    data.par_iter()
+        .zip(start)
+        .map(|(d, m)| {
+            fit(
+                m,
+                &disc,
+                &d.train,
+                FitSpec::MOTOR,
+                seed ^ ((d.joint.index() as u64) << 40) ^ 0x6D62,
+            )
+            .0
+        })
+        .collect()
+}
+
+/// Computes the multibody term for `data` (split from `rec`), whose joint models were calibrated
+/// to `calibrated`. Returns the data with the term set on every segment, the joint models recalibrated
+/// with it, and what the term's calibration set. Runs on the caller's rayon pool.
+pub fn apply(
+    rec: &Recording,
+    model: &ModelFile,
+    data: &[JointData],
+    calibrated: &[JointModel],
+    heldout_every: usize,
+    seed: u64,
+) -> Result<(
+    Vec<JointData>,
+    Vec<JointModel>,
+    BTreeMap<String, MultibodyJoint>,
+)> {
+    let disc = Discretisation::default();
+    let base = model.apply_to_world(&WorldConfig::embedded());
+    // 1. the model's robot as it is
+    let (r0, _) = replay(&base, rec)?;
+    let d0 = super::joints::split(&r0, heldout_every)?;
+    // calibrated from the data's calibration, so that both share its dead time (a lag trades
+    // against a dead time; lags fitted at different dead times do not compare)
+    let c0 = calibrate(&d0, calibrated, seed);
+    // 2. its servos matched to the data's lags
+    let mut cfg = base.clone();
+    let mut scales = BTreeMap::new();
+    for ((d, m_sim), m_data) in d0.iter().zip(&c0).zip(calibrated) {
+        let r = m_sim.motor.t_s / m_data.motor.t_s;
+        let kp_s = (r * r).clamp(GAIN_SCALE_RANGE.0, GAIN_SCALE_RANGE.1);
+        let kd_s =
+            (m_data.motor.d / m_sim.motor.d * r).clamp(GAIN_SCALE_RANGE.0, GAIN_SCALE_RANGE.1);
+        let mut g = base.gains_for(d.joint).clone();
+        g.kp_nm_per_rad *= kp_s;
+        g.kd_nms_per_rad *= kd_s;
+        cfg.servo.joints.insert(d.joint.name().to_string(), g);
+        scales.insert(d.joint, (kp_s, kd_s));
+    }
+    // 3. replayed with them: what each joint does beyond its own lag
+    let (r1, truth) = replay(&cfg, rec)?;
+    let d1 = super::joints::split(&r1, heldout_every)?;
+    let c1 = calibrate(&d1, calibrated, seed);
+    let term = |i: usize, seg: &Segment| -> Vec<f64> {
+        let j = data[i].joint;
+        let sim = d1[i]
+            .train
+            .iter()
+            .chain(&d1[i].test)
+            .find(|s| s.trial == seg.trial);
+        match (sim, truth.get(&(seg.trial, j))) {
+            (Some(s), Some(q)) => {
+                let p = c1[i].predict(&disc, &s.command, s.measured[0]);
+                q.iter().zip(&p).map(|(q, p)| q - p).collect()
+            }
+            _ => vec![0.0; seg.measured.len()],
+        }
+    };
+    // 4. weighted per joint on the training trials
+    let mut out = Vec::with_capacity(data.len());
+    let mut report = BTreeMap::new();
+    for (i, d) in data.iter().enumerate() {
+        let train_terms: Vec<Vec<f64>> = d.train.iter().map(|s| term(i, s)).collect();
+        let (mut cc, mut cr, mut n) = (0.0, 0.0, 0usize);
+        for (s, c) in d.train.iter().zip(&train_terms) {
+            let p = calibrated[i].predict(&disc, &s.command, s.measured[0]);
+            for k in 1..p.len().min(c.len()) {
+                cc += c[k] * c[k];
+                cr += c[k] * (s.measured[k] - p[k]);
+                n += 1;
+            }
+        }
+        let alpha = if cc > 0.0 {
+            (cr / cc).clamp(ALPHA_RANGE.0, ALPHA_RANGE.1)
+        } else {
+            0.0
+        };
+        let with = |s: &Segment, c: Vec<f64>| Segment {
+            multibody: c.into_iter().map(|v| alpha * v).collect(),
+            ..s.clone()
+        };
+        let nd = JointData {
+            joint: d.joint,
+            train: d
+                .train
+                .iter()
+                .zip(train_terms)
+                .map(|(s, c)| with(s, c))
+                .collect(),
+            test: d.test.iter().map(|s| with(s, term(i, s))).collect(),
+        };
+        let (kp_scale, kd_scale) = scales.get(&d.joint).copied().unwrap_or((1.0, 1.0));
+        report.insert(
+            d.joint.name().to_string(),
+            MultibodyJoint {
+                kp_scale,
+                kd_scale,
+                alpha,
+                rms_deg: if n > 0 {
+                    (alpha * alpha * cc / n as f64).sqrt().to_degrees()
+                } else {
+                    0.0
+                },
+            },
+        );
+        out.push(nd);
+    }
+    // the joint models recalibrated with the term in place
+    let recal = calibrate(&out, calibrated, seed ^ 0x5EED);
+    Ok((out, recal, report))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gap::synth::{record, Case};
+
+    #[test]
+    fn replaying_a_recording_of_the_simulated_robot_gives_back_its_readings() {
+        // the replay protocol is the recording's (hung up, 0.6 s on the first command, then the
+        // commands): the same robot must read the same, to the encoder's 0.1° step (one step
+        // allowed where a reading sits on a quantisation edge)
+        let world = WorldConfig::embedded();
+        let case = Case {
+            world: world.clone(),
+            joints: vec![Joint::LKneePitch, Joint::RHipRoll],
+            hidden: vec![],
+            trials: 2,
+            seconds: 0.6,
+            seed: 7,
+        };
+        let rec = record(&case).unwrap();
+        let (back, truth) = replay(&world, &rec).unwrap();
+        assert_eq!(back.trials.len(), 2);
+        let step = 0.1f64.to_radians();
+        for (a, b) in rec.trials.iter().zip(&back.trials) {
+            assert_eq!(a.id, b.id);
+            for (j, s) in &a.joints {
+                let r = &b.joints[j];
+                assert_eq!(s.command, r.command);
+                let worst = s
+                    .measured
+                    .iter()
+                    .zip(&r.measured)
+                    .map(|(x, y)| (x - y).abs())
+                    .fold(0.0, f64::max);
+                assert!(worst <= step * 1.01, "{} trial {}: {worst}", j.name(), a.id);
+                let q = &truth[&(a.id, *j)];
+                assert_eq!(q.len(), s.measured.len());
+                // true angles and readings differ by the quantisation only
+                for (q, m) in q.iter().zip(&r.measured) {
+                    assert!((q - m).abs() <= 0.5 * step + 1e-9);
+                }
+            }
+        }
+    }
+}
