@@ -4,6 +4,7 @@ use super::features::{features, Features};
 use super::fit::{fit, lag1_autocorrelation, residuals, sse, Effect, FitSpec, Segment};
 use super::model::ModelFile;
 use super::{Calibration, Finding, GapOptions, JointCalibration, Report, Rmse};
+use crate::effects::EffectSet;
 use crate::error::{Result, SimError};
 use crate::joints::Joint;
 use crate::motor::chain::JointModel;
@@ -270,7 +271,7 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
     });
     // the model's multibody term, calibrated like T and D (not a finding)
     let raw = data.clone();
-    let (data, calibrated, multibody) = if opts.multibody {
+    let (mut data, calibrated, mut multibody) = if opts.multibody {
         let (d, c, r) = pool.install(|| {
             super::multibody::apply(rec, model, &data, &calibrated, opts.heldout_every, seed)
         })?;
@@ -330,6 +331,81 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
     let mut results = results;
     for (r, (d, m)) in results.iter_mut().zip(raw.iter().zip(&input)) {
         r.baseline = pair(m, &disc, d);
+    }
+    // a joint with findings: its multibody term again, from the simulated robot with the found
+    // effects and its servo matched to the final lag; every model of the joint is refitted
+    // (T, D, V_max) and judged with that term
+    if let Some(rep) = multibody.as_mut() {
+        let found: Vec<usize> = (0..results.len())
+            .filter(|&i| !results[i].steps.is_empty())
+            .collect();
+        if !found.is_empty() {
+            // the model's robot with only the found effects switched on (the joint models'
+            // own lags and rate limits are not the simulated servo's)
+            let mut with = model.clone();
+            for &i in &found {
+                let r = &results[i];
+                let (e, mut only) = (&r.models[2].effects, EffectSet::default());
+                for st in &r.steps {
+                    match st.effect {
+                        Effect::Delay => only.delay = e.delay.clone(),
+                        Effect::VelocityLimit => only.velocity_limit = e.velocity_limit.clone(),
+                        Effect::Backlash => only.backlash = e.backlash.clone(),
+                        Effect::CoulombFriction => {
+                            only.coulomb_friction = e.coulomb_friction.clone()
+                        }
+                        Effect::SensorOffset => only.sensor_offset = e.sensor_offset.clone(),
+                        Effect::Gain => only.gain = e.gain.clone(),
+                    }
+                }
+                let name = r.joint.name().to_string();
+                let entry = with
+                    .actuator
+                    .joints
+                    .get(&name)
+                    .cloned()
+                    .unwrap_or_default()
+                    .merged_with(&only);
+                with.actuator.joints.insert(name, entry);
+            }
+            let finals: Vec<JointModel> = results.iter().map(|r| r.models[2].clone()).collect();
+            let (d2, _, rep2) = pool.install(|| {
+                super::multibody::apply(rec, &with, &raw, &finals, opts.heldout_every, seed)
+            })?;
+            for i in found {
+                let d = &d2[i];
+                let refit = |m: &JointModel| {
+                    fit(
+                        m,
+                        &disc,
+                        &d.train,
+                        FitSpec::MOTOR,
+                        joint_seed(seed, d.joint, 7),
+                    )
+                    .0
+                };
+                let r = &mut results[i];
+                r.models[1] = refit(&r.models[1]);
+                r.calibrated = pair(&r.models[1], &disc, d);
+                let mut before = sse(&r.models[1], &disc, &d.test).0;
+                for st in r.steps.iter_mut() {
+                    st.model = refit(&st.model);
+                    st.heldout_sse_before = before;
+                    st.heldout_sse_after = sse(&st.model, &disc, &d.test).0;
+                    before = st.heldout_sse_after;
+                }
+                if let Some(last) = r.steps.last() {
+                    r.models[2] = last.model.clone();
+                }
+                r.final_ = pair(&r.models[2], &disc, d);
+                r.features_after =
+                    features(&d.train, &residuals(&r.models[2], &disc, &d.train), dt);
+                if let Some(m) = rep2.get(r.joint.name()) {
+                    rep.insert(r.joint.name().to_string(), m.clone());
+                }
+                data[i] = d.clone();
+            }
+        }
     }
     let mut a = assemble(model, data, results, robot_delay, &disc);
     let (mut s_tr, mut n_tr, mut s_te, mut n_te) = (0.0, 0, 0.0, 0);
