@@ -272,8 +272,12 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
     // the model's multibody term, calibrated like T and D (not a finding)
     let raw = data.clone();
     let (mut data, calibrated, mut multibody) = if opts.multibody {
-        let (d, c, r) = pool.install(|| {
-            super::multibody::apply(rec, model, &data, &calibrated, opts.heldout_every, seed)
+        let (d, r, c) = pool.install(|| {
+            let (d, r) =
+                super::multibody::apply(rec, model, &data, &calibrated, opts.heldout_every, seed)?;
+            // the joint models recalibrated with the term in place
+            let c = super::multibody::calibrate(&d, &calibrated, seed ^ 0x5EED);
+            Ok::<_, SimError>((d, r, c))
         })?;
         (d, c, Some(r))
     } else {
@@ -369,7 +373,7 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                 with.actuator.joints.insert(name, entry);
             }
             let finals: Vec<JointModel> = results.iter().map(|r| r.models[2].clone()).collect();
-            let (d2, _, rep2) = pool.install(|| {
+            let (d2, rep2) = pool.install(|| {
                 super::multibody::apply(rec, &with, &raw, &finals, opts.heldout_every, seed)
             })?;
             for i in found {
@@ -407,22 +411,8 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
             }
         }
     }
-    let mut a = assemble(model, data, results, robot_delay, &disc);
-    let (mut s_tr, mut n_tr, mut s_te, mut n_te) = (0.0, 0, 0.0, 0);
-    for (d, r) in raw.iter().zip(&a.joints) {
-        let (s, n) = sse(&r.models[0], &disc, &d.train);
-        s_tr += s;
-        n_tr += n;
-        let (s, n) = sse(&r.models[0], &disc, &d.test);
-        s_te += s;
-        n_te += n;
-    }
-    a.stages[0].1 = Rmse {
-        rmse: rmse_deg(s_tr, n_tr),
-        heldout_rmse: rmse_deg(s_te, n_te),
-    };
+    let mut a = assemble(model, &raw, data, results, robot_delay, &disc);
     a.report.calibration.multibody = multibody;
-    a.report.baseline = a.stages[0].1;
     Ok(a)
 }
 
@@ -500,9 +490,8 @@ fn search_joint(
 ) -> JointResult {
     let res0 = residuals(m_cal, disc, &d.train);
     let features_before = features(&d.train, &res0, dt);
-    let rho = lag1_autocorrelation(&res0);
     let (s0, n) = sse(m_cal, disc, &d.train);
-    let n_eff = (n as f64 * (1.0 - rho) / (1.0 + rho)).clamp(20.0_f64.min(n as f64), n as f64);
+    let n_eff = effective_n(m_cal, disc, &d.train);
     let mut current = m_cal.clone();
     let mut cur_train = s0;
     let (mut cur_test, n_test) = sse(m_cal, disc, &d.test);
@@ -665,10 +654,11 @@ fn search_joint(
             }
         }
         current = step.model.clone();
-        if let Some(c) = steps
+        let common_step = steps
             .iter_mut()
-            .find(|c| c.common && step.effect == Effect::Delay)
-        {
+            .find(|c| c.common)
+            .filter(|_| step.effect == Effect::Delay);
+        if let Some(c) = common_step {
             // the joint's own dead time replaces the common one it departs from
             c.params = step.params.clone();
             c.heldout_sse_after = step.heldout_sse_after;
@@ -715,6 +705,7 @@ fn main_param(p: &[(&'static str, f64)], eff: Effect) -> f64 {
 
 fn assemble(
     model: &ModelFile,
+    raw: &[JointData],
     data: Vec<JointData>,
     results: Vec<JointResult>,
     robot_delay: Option<f64>,
@@ -853,7 +844,7 @@ fn assemble(
         });
     }
     // stages: cumulative error over all joints
-    let total = |pick: &dyn Fn(usize) -> JointModel| -> Rmse {
+    let total_on = |data: &[JointData], pick: &dyn Fn(usize) -> JointModel| -> Rmse {
         let (mut a, mut na, mut b, mut nb) = (0.0, 0, 0.0, 0);
         for (i, d) in data.iter().enumerate() {
             let m = pick(i);
@@ -869,10 +860,12 @@ fn assemble(
             heldout_rmse: rmse_deg(b, nb),
         }
     };
+    let total = |pick: &dyn Fn(usize) -> JointModel| total_on(&data, pick);
     let mut stages = vec![
         (
+            // the input model is judged as given: on the readings, without the multibody term
             "input model".to_string(),
-            total(&|i| results[i].models[0].clone()),
+            total_on(raw, &|i| results[i].models[0].clone()),
         ),
         (
             "calibrated".to_string(),

@@ -19,11 +19,12 @@
 use super::fit::{fit, FitSpec, Segment};
 use super::joints::JointData;
 use super::model::ModelFile;
+use super::synth::hung_trial;
 use crate::config::WorldConfig;
 use crate::error::Result;
 use crate::joints::Joint;
 use crate::motor::chain::JointModel;
-use crate::motor::data::{Recording, Series, Trial};
+use crate::motor::data::Recording;
 use crate::motor::model::Discretisation;
 use crate::world::World;
 use rayon::prelude::*;
@@ -52,63 +53,32 @@ pub struct MultibodyJoint {
 /// True joint angles of a replay, by (trial, joint).
 type TrueAngles = BTreeMap<(u64, Joint), Vec<f64>>;
 
-/// Replays `rec`'s commands on the hung-up robot of `cfg`: per trial the robot holds the first
-/// command for 0.6 s, then follows the commands. Returns the readings (as a recording with the
-/// same trials and joints) and the true angles.
+/// Replays `rec`'s commands on the hung-up robot of `cfg` as the recordings of
+/// `gap::synth` are made (joints the recording lacks hold the stand pose). Returns the readings
+/// (as a recording with the same trials and joints) and the true angles.
 pub fn replay(cfg: &WorldConfig, rec: &Recording) -> Result<(Recording, TrueAngles)> {
     let mut world = World::new(cfg)?;
     let stand = *world.stand_pose();
     let mut out = Recording::default();
     let mut truth = TrueAngles::new();
-    let (l, r) = (Joint::LHipYawPitch.index(), Joint::RHipYawPitch.index());
     for tr in &rec.trials {
         world.reset(tr.id);
-        world.set_suspended(true);
-        let n = tr.time.len();
-        let mut cmds = vec![stand; n];
+        let mut cmds = vec![stand; tr.time.len()];
         for (j, s) in &tr.joints {
             for (c, v) in cmds.iter_mut().zip(&s.command) {
                 c[j.index()] = *v;
             }
         }
-        // one motor drives both HipYawPitch hinges
-        let right_only = tr.joints.contains_key(&Joint::RHipYawPitch)
-            && !tr.joints.contains_key(&Joint::LHipYawPitch);
-        for c in &mut cmds {
-            if right_only {
-                c[l] = c[r];
-            } else {
-                c[r] = c[l];
-            }
-        }
-        let Some(first) = cmds.first().copied() else {
-            continue;
-        };
-        for _ in 0..60 {
-            world.control_step(&first)?;
-        }
-        let mut t = Trial {
-            id: tr.id,
-            time: tr.time.clone(),
-            joints: tr.joints.keys().map(|j| (*j, Series::default())).collect(),
-        };
-        for c in &cmds {
-            let q = world.true_joint_angles();
-            let m = world.sensors().joint_angles;
-            for (j, s) in t.joints.iter_mut() {
-                s.command.push(c[j.index()]);
-                s.measured.push(m[j.index()]);
-                truth.entry((tr.id, *j)).or_default().push(q[j.index()]);
-            }
-            world.control_step(c)?;
-        }
+        let joints: Vec<Joint> = tr.joints.keys().copied().collect();
+        let (t, q) = hung_trial(&mut world, tr.id, cmds, &joints)?;
+        truth.extend(q.into_iter().map(|(j, v)| ((tr.id, j), v)));
         out.trials.push(t);
     }
     Ok((out, truth))
 }
 
 /// Calibrates T, D, V_max of each joint model on `data` (dead times as given).
-fn calibrate(data: &[JointData], start: &[JointModel], seed: u64) -> Vec<JointModel> {
+pub fn calibrate(data: &[JointData], start: &[JointModel], seed: u64) -> Vec<JointModel> {
     let disc = Discretisation::default();
     data.par_iter()
         .zip(start)
@@ -126,8 +96,9 @@ fn calibrate(data: &[JointData], start: &[JointModel], seed: u64) -> Vec<JointMo
 }
 
 /// Computes the multibody term for `data` (split from `rec`), whose joint models were calibrated
-/// to `calibrated`. Returns the data with the term set on every segment, the joint models recalibrated
-/// with it, and what the term's calibration set. Runs on the caller's rayon pool.
+/// to `calibrated`. Returns the data with the term set on every segment and what the term's
+/// calibration set (recalibrating the joint models with it is the caller's). Runs on the
+/// caller's rayon pool.
 pub fn apply(
     rec: &Recording,
     model: &ModelFile,
@@ -135,11 +106,7 @@ pub fn apply(
     calibrated: &[JointModel],
     heldout_every: usize,
     seed: u64,
-) -> Result<(
-    Vec<JointData>,
-    Vec<JointModel>,
-    BTreeMap<String, MultibodyJoint>,
-)> {
+) -> Result<(Vec<JointData>, BTreeMap<String, MultibodyJoint>)> {
     let disc = Discretisation::default();
     let base = model.apply_to_world(&WorldConfig::embedded());
     // 1. the model's robot as it is
@@ -230,9 +197,7 @@ pub fn apply(
         );
         out.push(nd);
     }
-    // the joint models recalibrated with the term in place
-    let recal = calibrate(&out, calibrated, seed ^ 0x5EED);
-    Ok((out, recal, report))
+    Ok((out, report))
 }
 
 #[cfg(test)]

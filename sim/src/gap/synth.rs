@@ -108,44 +108,65 @@ pub fn record(case: &Case) -> Result<Recording> {
     let mut world = World::new(&case.world)?;
     let mut rng = ChaCha8Rng::seed_from_u64(case.seed);
     let mut rec = Recording::default();
-    let dt = case.world.physics.control_dt_s;
     for id in 0..case.trials {
         world.reset(case.seed.wrapping_add(id as u64));
-        world.set_suspended(true);
-        let mut cmds = step_commands(&world, &case.joints, case.seconds, &mut rng);
-        // the two HipYawPitch joints are one motor: both get the same command
-        let (l, r) = (Joint::LHipYawPitch.index(), Joint::RHipYawPitch.index());
-        for c in &mut cmds {
-            if case.joints.contains(&Joint::RHipYawPitch)
-                && !case.joints.contains(&Joint::LHipYawPitch)
-            {
-                c[l] = c[r];
-            } else {
-                c[r] = c[l];
-            }
-        }
-        for _ in 0..60 {
-            world.control_step(&cmds[0])?;
-        }
-        let mut tr = Trial {
-            id: id as u64,
-            ..Default::default()
-        };
-        for j in &case.joints {
-            tr.joints.insert(*j, Series::default());
-        }
-        for (k, c) in cmds.iter().enumerate() {
-            tr.time.push(k as f64 * dt);
-            for j in &case.joints {
-                let s = tr.joints.get_mut(j).expect("inserted");
-                s.command.push(c[j.index()]);
-                s.measured.push(world.sensors().joint_angles[j.index()]);
-            }
-            world.control_step(c)?;
-        }
+        let cmds = step_commands(&world, &case.joints, case.seconds, &mut rng);
+        let (tr, _) = hung_trial(&mut world, id as u64, cmds, &case.joints)?;
         rec.trials.push(tr);
     }
     Ok(rec)
+}
+
+/// True joint angles of a trial, by joint.
+pub type TrueAngles = std::collections::BTreeMap<Joint, Vec<f64>>;
+
+/// One trial on the hung-up robot (the caller resets the world): the two HipYawPitch hinges get
+/// one command (one motor drives both), the first command is held for 0.6 s, then the commands
+/// are followed while `joints`' commands, readings and true angles are logged at 100 Hz.
+pub fn hung_trial(
+    world: &mut World,
+    id: u64,
+    mut cmds: Vec<JointArray>,
+    joints: &[Joint],
+) -> Result<(Trial, TrueAngles)> {
+    world.set_suspended(true);
+    let dt = world.config().physics.control_dt_s;
+    let (l, r) = (Joint::LHipYawPitch.index(), Joint::RHipYawPitch.index());
+    let right_only =
+        joints.contains(&Joint::RHipYawPitch) && !joints.contains(&Joint::LHipYawPitch);
+    for c in &mut cmds {
+        if right_only {
+            c[l] = c[r];
+        } else {
+            c[r] = c[l];
+        }
+    }
+    let mut tr = Trial {
+        id,
+        ..Default::default()
+    };
+    let mut truth = TrueAngles::new();
+    let Some(first) = cmds.first().copied() else {
+        return Ok((tr, truth));
+    };
+    for _ in 0..60 {
+        world.control_step(&first)?;
+    }
+    for j in joints {
+        tr.joints.insert(*j, Series::default());
+    }
+    for (k, c) in cmds.iter().enumerate() {
+        tr.time.push(k as f64 * dt);
+        let q = world.true_joint_angles();
+        for j in joints {
+            let s = tr.joints.get_mut(j).expect("inserted");
+            s.command.push(c[j.index()]);
+            s.measured.push(world.sensors().joint_angles[j.index()]);
+            truth.entry(*j).or_default().push(q[j.index()]);
+        }
+        world.control_step(c)?;
+    }
+    Ok((tr, truth))
 }
 
 /// Switches `h` on in a world config (on top of the joint's own effects).
