@@ -294,14 +294,15 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
         md.push_str(
             "\nMultibody term (calibration, not a finding): the commands replayed on the model's \
              hung-up robot with each recorded servo matched to the data's lag; per joint, what the \
-             simulated joint does beyond its own lag, weighted by α.\n\n\
-             | joint | kp × | kd × | α | term RMS (training, °) |\n|---|---|---|---|---|\n",
+             simulated joint does beyond its own lag, weighted by α (fitted with each joint \
+             model: calibrated, final).\n\n\
+             | joint | kp × | kd × | α | α final | term RMS (training, °) |\n|---|---|---|---|---|---|\n",
         );
         for (name, m) in mb {
             let _ = writeln!(
                 md,
-                "| {name} | {:.2} | {:.2} | {:.2} | {:.3} |",
-                m.kp_scale, m.kd_scale, m.alpha, m.rms_deg
+                "| {name} | {:.2} | {:.2} | {:.2} | {:.2} | {:.3} |",
+                m.kp_scale, m.kd_scale, m.alpha, m.alpha_final, m.rms_deg
             );
         }
     }

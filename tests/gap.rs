@@ -75,6 +75,26 @@ fn hidden_dead_time_velocity_limit_and_offset_are_named_on_their_joints_with_the
 }
 
 #[test]
+fn a_hidden_gain_is_recovered_within_20_percent_beside_the_legs_sag() {
+    // benchmark data set 23: a gain on LHipRoll and a sensor offset on LAnkleRoll. The leg's sag,
+    // which the multibody term carries, grows with the hip's spread as a gain error does; the
+    // term's weight is fitted with each candidate, so the gain takes its own share back (a
+    // weight fixed before the search took a quarter of it). Tolerance: the 20 %, on
+    // k − 1 (on k itself it would say nothing).
+    let cfg = WorldConfig::embedded();
+    let (_, sc) = run_case(&cfg, 23, false, 1, &GapOptions::default()).unwrap();
+    assert!(sc.hit, "hidden {:?}, found {:?}", sc.hidden, sc.found);
+    for e in &sc.param_error {
+        assert!(
+            e.is_some_and(|e| e <= 0.2),
+            "parameter errors {:?}",
+            sc.param_error
+        );
+    }
+    assert!(sc.shrink >= 3.0, "shrink {}", sc.shrink);
+}
+
+#[test]
 fn the_multibody_term_takes_the_hung_legs_floor_down_to_half_and_is_no_finding() {
     // effect-free data: whatever the calibrated joint models miss is the multibody leg (and the
     // 0.1° encoder). Without the term hip and knee joints keep 0.1–0.5°; with it the error falls

@@ -183,8 +183,8 @@ fn the_effect_chain_reproduces_the_simulators_effects_on_step_responses() {
         let data = simulate_step_responses(&cfg, &[j], &heights).unwrap();
         let set: EffectSet = toml::from_str(e).unwrap();
         let with = JointModel {
-            motor: plain,
             effects: set,
+            ..JointModel::plain(plain)
         };
         let without = JointModel::plain(plain);
         let (mut e_with, mut e_without, mut n) = (0.0, 0.0, 0usize);

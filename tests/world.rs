@@ -490,3 +490,52 @@ fn under_load_a_link_with_play_after_the_motor_follows_the_motor_back_through_th
         "{tau_after} vs {tau_before} N·m"
     );
 }
+
+#[test]
+fn under_load_a_joint_held_by_dry_friction_stays_where_it_stopped() {
+    // LHipRoll, hung up and spread out by 0.25 rad, is pulled back by the leg's weight. With dry
+    // friction through the servo it comes to rest short of or past its command and sticks there:
+    // static friction holds it, so a change of the weight's pull (the knee bending) must not move
+    // it, nor a command that stays within the threshold of where it is.
+    let th = 0.02;
+    let text = DEFAULT_WORLD_TOML.replacen(
+        "\n[actuator.joints.LHipRoll]\n",
+        &format!("\n[actuator.joints.LHipRoll]\ncoulomb_friction = {{ threshold_rad = {th} }}\n"),
+        1,
+    );
+    let cfg = WorldConfig::from_toml_str(&text, ConfigSource::default()).unwrap();
+    let mut w = World::new(&cfg).unwrap();
+    w.set_suspended(true);
+    let (j, knee) = (Joint::LHipRoll, Joint::LKneePitch);
+    let mut cmd = *w.stand_pose();
+    let q0 = cmd[j.index()];
+    cmd[j.index()] = q0 + 0.25;
+    let angle = |w: &World| w.true_joint_angles()[j.index()];
+    // 1.2 s to get there (the servo's lag is ≈ 15 ms) and come to rest
+    let _ = hold(&mut w, &cmd, 120, j, j);
+    let rested = angle(&w);
+    // within the threshold (and the weight's sag, < 5 mrad) of its command
+    assert!(
+        (rested - (q0 + 0.25)).abs() < th + 0.005,
+        "rests at {rested}"
+    );
+    // the knee bends by 1 rad: the shank's weight pulls on the hip differently. Tolerance
+    // 0.5 mrad: the stiff hold lets a twentieth of the change of sag through (≈ 0.07 mrad); a
+    // servo holding the angle as its target lets all of it through (≈ 1.3 mrad)
+    let mut bent = cmd;
+    bent[knee.index()] += 1.0;
+    let _ = hold(&mut w, &bent, 80, j, j);
+    let after_knee = angle(&w);
+    assert!(
+        (after_knee - rested).abs() < 5e-4,
+        "the knee moved it from {rested} to {after_knee}"
+    );
+    // a command back by half the threshold does not move it either (same tolerance)
+    bent[j.index()] = rested - 0.5 * th * (q0 + 0.25 - rested).signum();
+    let _ = hold(&mut w, &bent, 80, j, j);
+    let after_cmd = angle(&w);
+    assert!(
+        (after_cmd - rested).abs() < 5e-4,
+        "the command moved it from {rested} to {after_cmd}"
+    );
+}

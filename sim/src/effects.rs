@@ -86,7 +86,8 @@ pub struct Backlash {
 /// - `threshold_rad`: friction acting through the servo, as the angle it costs a position servo:
 ///   while the joint moves, the servo's target is shifted by the threshold against the motion
 ///   (a friction torque of kp·threshold); while it rests, it stays put as long as the servo error
-///   is within the threshold (Karnopp's stick–slip model). This is what a log of commands and
+///   is within the threshold (Karnopp's stick–slip model). Resting, it is held 20× stiffer than
+///   by its servo, as static friction holds it: a loaded joint does not sink by its sag. This is what a log of commands and
 ///   readings shows — the joint stops that far short of its target and sticks until the error
 ///   exceeds it — and what the gap workflow fits.
 /// - `torque_nm`: Rapier's per-DoF dry friction (MuJoCo's `frictionloss`). Solved together with

@@ -79,6 +79,11 @@ impl std::fmt::Display for Fall {
     }
 }
 
+/// How much stiffer than its servo a joint with friction through the servo is held while it
+/// sticks (its damping scales with the square root, keeping the damping ratio): static friction
+/// holds the joint where it stopped, with only a twentieth of the servo's sag under a load.
+const STICTION_STIFFNESS: f64 = 20.0;
+
 /// Sets the friction of the ball's contacts with the robot (`ball.robot_friction`): the NAO's
 /// plastic foot on the ball's shell, apart from the ball on the turf.
 #[derive(Clone, Copy)]
@@ -628,6 +633,7 @@ impl World {
             .multibodies
             .get_multibody_mut(self.robot.multibody)
             .expect("robot");
+        let mut held = [false; NUM_JOINTS];
         for j in Joint::ALL {
             let mut target = self.actuators[j.index()].servo_target(self.clock_us, dt);
             self.targets[j.index()] = target;
@@ -636,7 +642,9 @@ impl World {
                 // Karnopp stick–slip through the servo: a slipping joint's target lags the
                 // threshold behind its motion (friction torque kp·th); once its velocity stops
                 // or reverses it sticks where it is, held there, until the servo error exceeds
-                // the threshold
+                // the threshold. Static friction holds the joint, not the servo: the hold is
+                // stiff (a servo holding the angle as its target would let a loaded joint sink
+                // by its sag at every stop)
                 let i = j.index();
                 let (q, v) = (q_now[i], v_now[i]);
                 if self.slip[i] != 0.0 && v * self.slip[i] <= 0.0 {
@@ -647,6 +655,7 @@ impl World {
                     let e = target - self.stick_at[i];
                     if e.abs() <= th {
                         target = self.stick_at[i];
+                        held[i] = true;
                     } else {
                         self.slip[i] = e.signum();
                         target -= th * self.slip[i];
@@ -663,10 +672,15 @@ impl World {
             }
             let g = self.cfg.gains_for(j);
             let k = self.servo_scale[j.index()];
-            let (mut kp, kd) = if self.servos_on {
-                (k * g.kp_nm_per_rad, k * g.kd_nms_per_rad)
-            } else {
+            let (mut kp, kd) = if !self.servos_on {
                 (0.0, 0.0)
+            } else if held[j.index()] {
+                (
+                    STICTION_STIFFNESS * k * g.kp_nm_per_rad,
+                    STICTION_STIFFNESS.sqrt() * k * g.kd_nms_per_rad,
+                )
+            } else {
+                (k * g.kp_nm_per_rad, k * g.kd_nms_per_rad)
             };
             let h = self.actuators[j.index()].play_after_half_rad;
             if h > 0.0 && self.servos_on {

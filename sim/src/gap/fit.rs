@@ -23,22 +23,47 @@ pub struct Segment {
     pub command: Vec<f64>,
     /// Readings, rad.
     pub measured: Vec<f64>,
-    /// What the model's multibody term adds to the joint model's prediction per tick, rad
-    /// (empty: nothing; see `gap::multibody`).
+    /// The model's multibody term per tick, rad, unweighted (empty: none; see
+    /// `gap::multibody`). A joint model adds it times its `term_weight`.
     pub multibody: Vec<f64>,
 }
 
 impl Segment {
     /// What `m` predicts for the readings: the joint model from the first reading, plus the
-    /// multibody term.
+    /// multibody term times the model's weight.
     pub fn predict(&self, m: &JointModel, disc: &Discretisation) -> Vec<f64> {
-        let e0 = self.multibody.first().copied().unwrap_or(0.0);
-        let mut p = m.predict(disc, &self.command, self.measured[0] - e0);
+        let mut p = m.predict(disc, &self.command, self.measured[0]);
         for (p, e) in p.iter_mut().zip(&self.multibody) {
-            *p += e;
+            *p += m.term_weight * e;
         }
         p
     }
+}
+
+/// Range of a joint model's weight on the multibody term.
+pub const TERM_WEIGHT_RANGE: (f64, f64) = (0.0, 1.5);
+
+/// The multibody term's weight that fits `m` best to `segs` (least squares, in
+/// [`TERM_WEIGHT_RANGE`]; the prediction is linear in it), and the SSE with it. Segments without
+/// a term leave `m`'s weight as it is.
+pub fn profile_term_weight(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, f64) {
+    let (mut rr, mut rc, mut cc) = (0.0, 0.0, 0.0);
+    for seg in segs {
+        let p = m.predict(disc, &seg.command, seg.measured[0]);
+        for (i, (y, p)) in seg.measured.iter().zip(&p).enumerate().skip(1) {
+            let r = y - p;
+            let c = seg.multibody.get(i).copied().unwrap_or(0.0);
+            rr += r * r;
+            rc += r * c;
+            cc += c * c;
+        }
+    }
+    let w = if cc > 0.0 {
+        (rc / cc).clamp(TERM_WEIGHT_RANGE.0, TERM_WEIGHT_RANGE.1)
+    } else {
+        m.term_weight
+    };
+    ((rr - 2.0 * w * rc + w * w * cc).max(0.0), w)
 }
 
 /// The catalogue of joint effects the workflow can add.
@@ -431,10 +456,17 @@ fn fit_with(
         }
         m
     };
+    // the multibody term's weight is fitted with the rest, in closed form
+    let build = |z: &[f64]| -> (JointModel, f64) {
+        let mut m = build(z);
+        let (s, w) = profile_term_weight(&m, disc, segs);
+        m.term_weight = w;
+        (m, s)
+    };
     let cost = |z: &[f64]| {
         // a soft wall keeps the search where the clamps are not active
         let wall: f64 = z.iter().map(|v| (v.abs() - 12.0).max(0.0).powi(2)).sum();
-        sse(&build(z), disc, segs).0 + wall
+        build(z).1 + wall
     };
     let z0 = vec![0.0; x0.len()];
     let opts = CmaOptions {
@@ -451,9 +483,9 @@ fn fit_with(
     // never return worse than the start
     let f0 = cost(&z0);
     if f0 <= f {
-        (build(&z0), f0)
+        (build(&z0).0, f0)
     } else {
-        (build(&z), f)
+        (build(&z).0, f)
     }
 }
 
@@ -487,5 +519,82 @@ pub fn lag1_autocorrelation(r: &[Vec<f64>]) -> f64 {
         0.0
     } else {
         (num / den).clamp(0.0, 0.999)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::joints::Joint;
+    use crate::motor::model::default_motor_params;
+
+    /// Segments whose readings are `truth`'s prediction plus `w` times a known term.
+    fn segments(truth: &JointModel, w: f64) -> Vec<Segment> {
+        let disc = Discretisation::default();
+        (0..3)
+            .map(|t| {
+                let command: Vec<f64> = (0..120)
+                    .map(|k| 0.2 * ((k / 30 + t) % 3) as f64 - 0.1)
+                    .collect();
+                let term: Vec<f64> = (0..120)
+                    .map(|k| 0.004 * (0.21 * k as f64 + t as f64).sin())
+                    .collect();
+                let mut measured = truth.predict(&disc, &command, -0.1);
+                for (m, c) in measured.iter_mut().zip(&term) {
+                    *m += w * c;
+                }
+                // the start state is the model's: its first reading carries no term
+                measured[0] = -0.1;
+                Segment {
+                    trial: t as u64,
+                    command,
+                    measured,
+                    multibody: term,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_term_weight_is_the_least_squares_one_and_clamped_to_its_range() {
+        let disc = Discretisation::default();
+        let m = JointModel::plain(default_motor_params()[&Joint::LKneePitch]);
+        // readings = the model + 0.7 × the term: the profile gives 0.7 back and a zero error
+        let (s, w) = profile_term_weight(&m, &disc, &segments(&m, 0.7));
+        assert!((w - 0.7).abs() < 1e-9, "weight {w}");
+        assert!(s < 1e-12, "SSE {s}");
+        // 2.5 × the term: clamped to 1.5, and the SSE is the one at 1.5
+        let segs = segments(&m, 2.5);
+        let (s, w) = profile_term_weight(&m, &disc, &segs);
+        assert_eq!(w, TERM_WEIGHT_RANGE.1);
+        let at = JointModel {
+            term_weight: w,
+            ..m.clone()
+        };
+        assert!((s - sse(&at, &disc, &segs).0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_fit_sets_the_term_weight_together_with_the_motor() {
+        // the truth is the model with a 20 % slower lag and 0.8 × the term; a fit from the
+        // shipped lag with weight 1 finds both (tolerance 2 %: CMA-ES's stopping rule)
+        let disc = Discretisation::default();
+        let base = JointModel::plain(default_motor_params()[&Joint::LKneePitch]);
+        let mut truth = base.clone();
+        truth.motor.t_s *= 1.2;
+        let segs = segments(&truth, 0.8);
+        let (m, s) = fit(&base, &disc, &segs, FitSpec::MOTOR, 3);
+        assert!(
+            (m.term_weight - 0.8).abs() < 0.016,
+            "weight {}",
+            m.term_weight
+        );
+        assert!(
+            (m.motor.t_s / truth.motor.t_s - 1.0).abs() < 0.02,
+            "T {} vs {}",
+            m.motor.t_s,
+            truth.motor.t_s
+        );
+        assert!((s - sse(&m, &disc, &segs).0).abs() < 1e-12);
     }
 }

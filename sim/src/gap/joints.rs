@@ -412,6 +412,11 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
         }
     }
     let mut a = assemble(model, &raw, data, results, robot_delay, &disc);
+    if let Some(rep) = multibody.as_mut() {
+        let cal: Vec<JointModel> = a.joints.iter().map(|r| r.models[1].clone()).collect();
+        let fin: Vec<JointModel> = a.joints.iter().map(|r| r.models[2].clone()).collect();
+        super::multibody::set_weights(rep, &a.data, &cal, &fin);
+    }
     a.report.calibration.multibody = multibody;
     Ok(a)
 }

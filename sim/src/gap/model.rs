@@ -174,11 +174,14 @@ impl ModelFile {
         }
         // the dead time in force is one number: keep the motor's in step with the effect
         motor.delay_s = JointModel {
-            motor,
             effects: effects.clone(),
+            ..JointModel::plain(motor)
         }
         .delay_s();
-        Ok(JointModel { motor, effects })
+        Ok(JointModel {
+            effects,
+            ..JointModel::plain(motor)
+        })
     }
 
     /// Writes a joint's working model back: motor parameters, and the joint's effect entry as

@@ -11,8 +11,11 @@
 //!    D ∝ kd/√(kp·I), kp ← kp·(T_sim/T_data)² and kd ← kd·(D_data/D_sim)·(T_sim/T_data).
 //! 3. Replay again with those gains and calibrate again. Per joint, the term is what the
 //!    simulated joint does beyond its own calibrated lag: true angle − lag prediction.
-//! 4. Scale the term per joint by α ∈ [0, 1.5], least squares on the training trials' calibrated
-//!    residual. Data that are not from a multibody leg (another generator) give α ≈ 0.
+//! 4. Each joint model weighs the term by its own α ∈ [0, 1.5] (`JointModel::term_weight`), which
+//!    every fit on the training trials sets with the model's other parameters (least squares in
+//!    closed form). A candidate effect and the term are so fitted together: an effect that the
+//!    term imitated before (a gain against a sag) takes its own share back. Data that are not from
+//!    a multibody leg (another generator) give α ≈ 0.
 //!
 //! The term depends only on the commands, so it is computed for held-out trials the same way.
 
@@ -33,8 +36,6 @@ use std::collections::BTreeMap;
 
 /// Largest change of a servo gain the matching may make (either way).
 const GAIN_SCALE_RANGE: (f64, f64) = (0.2, 5.0);
-/// Range of the per-joint weight of the term.
-const ALPHA_RANGE: (f64, f64) = (0.0, 1.5);
 
 /// What the term's calibration set for one joint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -44,10 +45,37 @@ pub struct MultibodyJoint {
     pub kp_scale: f64,
     /// Its damping, likewise.
     pub kd_scale: f64,
-    /// Weight of the term in the joint's prediction.
+    /// Weight of the term in the calibrated joint model.
     pub alpha: f64,
-    /// RMS of the weighted term over the training trials, deg.
+    /// … and in the final one.
+    pub alpha_final: f64,
+    /// RMS of the term weighted by `alpha` over the training trials, deg.
     pub rms_deg: f64,
+}
+
+/// Sets each joint's weights in `rep` from its calibrated and final models.
+pub fn set_weights(
+    rep: &mut BTreeMap<String, MultibodyJoint>,
+    data: &[JointData],
+    calibrated: &[JointModel],
+    finals: &[JointModel],
+) {
+    for ((d, c), f) in data.iter().zip(calibrated).zip(finals) {
+        if let Some(r) = rep.get_mut(d.joint.name()) {
+            let (mut s, mut n) = (0.0, 0usize);
+            for seg in &d.train {
+                s += seg.multibody.iter().skip(1).map(|v| v * v).sum::<f64>();
+                n += seg.multibody.len().saturating_sub(1);
+            }
+            r.alpha = c.term_weight;
+            r.alpha_final = f.term_weight;
+            r.rms_deg = if n > 0 {
+                c.term_weight * (s / n as f64).sqrt().to_degrees()
+            } else {
+                0.0
+            };
+        }
+    }
 }
 
 /// True joint angles of a replay, by (trial, joint).
@@ -96,9 +124,9 @@ pub fn calibrate(data: &[JointData], start: &[JointModel], seed: u64) -> Vec<Joi
 }
 
 /// Computes the multibody term for `data` (split from `rec`), whose joint models were calibrated
-/// to `calibrated`. Returns the data with the term set on every segment and what the term's
-/// calibration set (recalibrating the joint models with it is the caller's). Runs on the
-/// caller's rayon pool.
+/// to `calibrated`. Returns the data with the term set on every segment and the servo matching
+/// (recalibrating the joint models with the term, and [`set_weights`], are the caller's). Runs on
+/// the caller's rayon pool.
 pub fn apply(
     rec: &Recording,
     model: &ModelFile,
@@ -148,54 +176,30 @@ pub fn apply(
             _ => vec![0.0; seg.measured.len()],
         }
     };
-    // 4. weighted per joint on the training trials
+    // 4. the term on every segment; each joint model weighs it (fitted with the model)
     let mut out = Vec::with_capacity(data.len());
     let mut report = BTreeMap::new();
     for (i, d) in data.iter().enumerate() {
-        let train_terms: Vec<Vec<f64>> = d.train.iter().map(|s| term(i, s)).collect();
-        let (mut cc, mut cr, mut n) = (0.0, 0.0, 0usize);
-        for (s, c) in d.train.iter().zip(&train_terms) {
-            let p = calibrated[i].predict(&disc, &s.command, s.measured[0]);
-            for k in 1..p.len().min(c.len()) {
-                cc += c[k] * c[k];
-                cr += c[k] * (s.measured[k] - p[k]);
-                n += 1;
-            }
-        }
-        let alpha = if cc > 0.0 {
-            (cr / cc).clamp(ALPHA_RANGE.0, ALPHA_RANGE.1)
-        } else {
-            0.0
-        };
-        let with = |s: &Segment, c: Vec<f64>| Segment {
-            multibody: c.into_iter().map(|v| alpha * v).collect(),
+        let with = |s: &Segment| Segment {
+            multibody: term(i, s),
             ..s.clone()
         };
-        let nd = JointData {
+        out.push(JointData {
             joint: d.joint,
-            train: d
-                .train
-                .iter()
-                .zip(train_terms)
-                .map(|(s, c)| with(s, c))
-                .collect(),
-            test: d.test.iter().map(|s| with(s, term(i, s))).collect(),
-        };
+            train: d.train.iter().map(with).collect(),
+            test: d.test.iter().map(with).collect(),
+        });
         let (kp_scale, kd_scale) = scales.get(&d.joint).copied().unwrap_or((1.0, 1.0));
         report.insert(
             d.joint.name().to_string(),
             MultibodyJoint {
                 kp_scale,
                 kd_scale,
-                alpha,
-                rms_deg: if n > 0 {
-                    (alpha * alpha * cc / n as f64).sqrt().to_degrees()
-                } else {
-                    0.0
-                },
+                alpha: 0.0,
+                alpha_final: 0.0,
+                rms_deg: 0.0,
             },
         );
-        out.push(nd);
     }
     Ok((out, report))
 }

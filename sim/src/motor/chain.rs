@@ -22,6 +22,10 @@ pub struct JointModel {
     pub motor: MotorParams,
     /// The actuator effects.
     pub effects: EffectSet,
+    /// Weight of a per-tick term a caller adds to [`JointModel::predict`]'s readings: the gap
+    /// workflow's multibody term (`gap::multibody`), fitted with the model's other parameters.
+    /// The chain itself and the simulator do not use it.
+    pub term_weight: f64,
 }
 
 impl JointModel {
@@ -30,6 +34,7 @@ impl JointModel {
         JointModel {
             motor,
             effects: EffectSet::default(),
+            term_weight: 1.0,
         }
     }
 
@@ -238,8 +243,8 @@ mod tests {
         let base = JointModel::plain(motor()).predict(&disc, &u, 0.1);
         let with = |e: EffectSet| {
             JointModel {
-                motor: motor(),
                 effects: e,
+                ..JointModel::plain(motor())
             }
             .predict(&disc, &u, 0.1)
         };
@@ -326,6 +331,7 @@ mod tests {
                 }),
                 ..Default::default()
             },
+            term_weight: 1.0,
         }
         .predict(&disc, &u2, 0.1);
         assert!((m[79] - m[49]).abs() < 2e-4, "{} vs {}", m[79], m[49]);
@@ -375,6 +381,7 @@ mod tests {
                     }),
                     ..Default::default()
                 },
+                term_weight: 1.0,
             }
             .predict(&Discretisation::default(), &u, 0.1)
         };
