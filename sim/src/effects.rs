@@ -86,10 +86,10 @@ pub struct Backlash {
 /// - `threshold_rad`: friction acting through the servo, as the angle it costs a position servo:
 ///   while the joint moves, the servo's target is shifted by the threshold against the motion
 ///   (a friction torque of kp·threshold); while it rests, it stays put as long as the servo error
-///   is within the threshold (Karnopp's stick–slip model). Resting, it is held 20× stiffer than
-///   by its servo, as static friction holds it: a loaded joint does not sink by its sag. This is what a log of commands and
-///   readings shows — the joint stops that far short of its target and sticks until the error
-///   exceeds it — and what the gap workflow fits.
+///   is within the threshold (Karnopp's stick–slip model), held 20× stiffer than by its servo as
+///   static friction holds it, so that a loaded joint does not sink by its sag. This is what a
+///   log of commands and readings shows — the joint stops that far short of its target and
+///   sticks until the error exceeds it — and what the gap workflow fits.
 /// - `torque_nm`: Rapier's per-DoF dry friction (MuJoCo's `frictionloss`). Solved together with
 ///   Rapier's implicit servo motor, it holds a joint against more than torque/kp: on the hung-up
 ///   NAO's leg joints the band measured 1.3–4× torque/kp, depending on the link's inertia.

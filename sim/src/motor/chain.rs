@@ -322,7 +322,6 @@ mod tests {
         u2.extend(vec![0.3; 40]);
         u2.extend(vec![0.285; 30]);
         let m = JointModel {
-            motor: motor(),
             effects: EffectSet {
                 coulomb_friction: Some(crate::effects::CoulombFriction {
                     enabled: true,
@@ -331,7 +330,7 @@ mod tests {
                 }),
                 ..Default::default()
             },
-            term_weight: 1.0,
+            ..JointModel::plain(motor())
         }
         .predict(&disc, &u2, 0.1);
         assert!((m[79] - m[49]).abs() < 2e-4, "{} vs {}", m[79], m[49]);
@@ -372,7 +371,6 @@ mod tests {
         let u = steps();
         let run = |after: bool| {
             JointModel {
-                motor: m,
                 effects: EffectSet {
                     backlash: Some(Backlash {
                         enabled: true,
@@ -381,7 +379,7 @@ mod tests {
                     }),
                     ..Default::default()
                 },
-                term_weight: 1.0,
+                ..JointModel::plain(m)
             }
             .predict(&Discretisation::default(), &u, 0.1)
         };
