@@ -326,7 +326,7 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
     }
     findings_md(&mut md, &an.report);
     md.push_str(
-        "\n## Candidates tried (held-out RMSE ratio, training ΔBIC; ✓ = accepted test passed)\n\n",
+        "\n## Candidates tried (held-out RMSE ratio, training ΔBIC; ✓ = accepted test passed; fitted parameters)\n\n",
     );
     for j in &an.joints {
         let line: Vec<String> = j
@@ -334,7 +334,8 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
             .iter()
             .map(|c| {
                 format!(
-                    "r{} {}{} {:.2}/{:.0}{}",
+                    "{}r{} {}{} {:.2}/{:.0}{} ({})",
+                    if c.second_look { "second look: " } else { "" },
                     c.round,
                     c.effect.name(),
                     match (c.effect.name(), c.after_motor) {
@@ -344,7 +345,12 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
                     },
                     c.heldout_ratio,
                     c.delta_bic,
-                    if c.passed { " ✓" } else { "" }
+                    if c.passed { " ✓" } else { "" },
+                    c.params
+                        .iter()
+                        .map(|(k, v)| format!("{k} {v:.4}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 )
             })
             .collect();

@@ -217,6 +217,38 @@ fn gear_play_is_named_as_a_stick_band_and_the_evidence_names_the_look_alike() {
 }
 
 #[test]
+fn dry_friction_and_play_that_fit_a_joint_alike_are_told_apart_by_replaying_each() {
+    // benchmark data sets 5 (dry friction on a knee, beside a hip-roll gain) and 26 (play on a
+    // knee): on the joint model alone the two fit within 15 % of each other (held-out ratios
+    // 0.19 / 0.20 in set 5), and the choice used to tip either way. Replayed on the model's robot
+    // with each, the right one leaves about half the held-out error of the other; both sets must
+    // name the hidden effect, and the evidence must give the replayed comparison
+    let cfg = WorldConfig::embedded();
+    for (idx, effect) in [(5, "coulomb_friction"), (26, "backlash")] {
+        let c = nao_kick_sim::gap::bench::case(&cfg, idx, false, 1);
+        let h = c
+            .hidden
+            .iter()
+            .find(|h| h.effect.name() == effect)
+            .expect("the set hides that effect");
+        let rec = nao_kick_sim::gap::synth::record(&c).unwrap();
+        let a = analyse(&rec, &ModelFile::default_model(), &GapOptions::default()).unwrap();
+        let f = a
+            .report
+            .findings
+            .iter()
+            .find(|f| f.joints.iter().any(|j| j == h.joint.name()))
+            .unwrap_or_else(|| panic!("set {idx}: nothing named on {}", h.joint.name()));
+        assert_eq!(f.effect, effect, "set {idx}: {}", f.evidence);
+        assert!(
+            f.evidence.contains("replayed on the model's robot"),
+            "set {idx}: {}",
+            f.evidence
+        );
+    }
+}
+
+#[test]
 fn on_data_from_another_generator_dead_time_gain_limit_and_offset_are_named_with_their_parameters()
 {
     // the cascade-servo generator of sim/src/gap/independent.rs shares no code with the simulator

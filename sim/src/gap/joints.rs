@@ -9,7 +9,7 @@ use crate::error::{Result, SimError};
 use crate::joints::Joint;
 use crate::motor::chain::JointModel;
 use crate::motor::data::Recording;
-use crate::motor::model::Discretisation;
+use crate::motor::model::{Discretisation, MotorParams};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -47,6 +47,16 @@ pub struct Step {
     /// A dead time common to the joints (the model had none): the median of the joints' own
     /// fits, set on this joint with its motor refitted.
     pub common: bool,
+    /// Accepted on a second look, with the multibody term of a robot that has the effect
+    /// (`GapOptions::second_look_ratio`).
+    pub second_look: bool,
+    /// The runner-up's fitted model, when it explains the data nearly as well: both are
+    /// replayed on the robot before one is kept (`analyse`).
+    #[serde(skip)]
+    pub alternative: Option<(Effect, JointModel)>,
+    /// The runner-up and this effect each replayed on the model's robot: the other effect, and
+    /// the held-out RMSE (deg) with this effect and with the other.
+    pub replayed: Option<(Effect, f64, f64)>,
     /// The model after the step.
     #[serde(skip)]
     pub model: JointModel,
@@ -69,6 +79,8 @@ pub struct Candidate {
     pub passed: bool,
     /// For `backlash`: whether the fit placed the play after the motor.
     pub after_motor: bool,
+    /// Judged on a second look (`GapOptions::second_look_ratio`).
+    pub second_look: bool,
 }
 
 /// Everything the workflow learnt about one joint.
@@ -92,6 +104,11 @@ pub struct JointResult {
     pub steps: Vec<Step>,
     /// Every candidate tried.
     pub candidates: Vec<Candidate>,
+    /// The candidate that passed the BIC test but not the held-out one by a small margin, for a
+    /// second look with the multibody term recomputed (`GapOptions::second_look_ratio`); its
+    /// model, and the training and held-out SSE of the joint's model before it.
+    #[serde(skip)]
+    pub second_look: Option<(Step, f64)>,
     /// Models: input, calibrated, final.
     #[serde(skip)]
     pub models: [JointModel; 3],
@@ -340,75 +357,265 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
     // effects and its servo matched to the final lag; every model of the joint is refitted
     // (T, D, V_max) and judged with that term
     if let Some(rep) = multibody.as_mut() {
-        let found: Vec<usize> = (0..results.len())
-            .filter(|&i| !results[i].steps.is_empty())
+        let key = |results: &[JointResult]| -> Vec<Vec<Effect>> {
+            results
+                .iter()
+                .map(|r| r.steps.iter().map(|s| s.effect).collect())
+                .collect()
+        };
+        // A: the robot with the found effects; each joint's models refitted on its term
+        let mut a: Option<(Vec<JointData>, TermReport, Vec<Vec<Effect>>)> = None;
+        let mut on_a: Vec<Option<JointResult>> = vec![None; results.len()];
+        if results.iter().any(|r| !r.steps.is_empty()) {
+            let (d, rep) = pool.install(|| term_with(rec, model, &raw, &results, false, opts))?;
+            for (i, r) in results.iter().enumerate() {
+                on_a[i] = Some(refit_on(r, &d[i], &disc, dt, seed));
+            }
+            a = Some((d, rep, key(&results)));
+        }
+        // B: the same robot with every second-look candidate switched on and every look-alike
+        // runner-up in place of the effect it trails; each is judged against A
+        let looks: Vec<usize> = (0..results.len())
+            .filter(|&i| results[i].second_look.is_some())
             .collect();
-        if !found.is_empty() {
-            // the model's robot with only the found effects switched on (the joint models'
-            // own lags and rate limits are not the simulated servo's)
-            let mut with = model.clone();
-            for &i in &found {
-                let r = &results[i];
-                let (e, mut only) = (&r.models[2].effects, EffectSet::default());
-                for st in &r.steps {
-                    match st.effect {
-                        Effect::Delay => only.delay = e.delay.clone(),
-                        Effect::VelocityLimit => only.velocity_limit = e.velocity_limit.clone(),
-                        Effect::Backlash => only.backlash = e.backlash.clone(),
-                        Effect::CoulombFriction => {
-                            only.coulomb_friction = e.coulomb_friction.clone()
-                        }
-                        Effect::SensorOffset => only.sensor_offset = e.sensor_offset.clone(),
-                        Effect::Gain => only.gain = e.gain.clone(),
-                    }
-                }
-                let name = r.joint.name().to_string();
-                let entry = with
-                    .actuator
-                    .joints
-                    .get(&name)
-                    .cloned()
-                    .unwrap_or_default()
-                    .merged_with(&only);
-                with.actuator.joints.insert(name, entry);
+        let alts: Vec<usize> = (0..results.len())
+            .filter(|&i| {
+                results[i]
+                    .steps
+                    .last()
+                    .is_some_and(|s| s.alternative.is_some() && !s.common)
+            })
+            .collect();
+        let mut b: Option<(Vec<JointData>, TermReport, Vec<Vec<Effect>>)> = None;
+        if !looks.is_empty() || !alts.is_empty() {
+            let mut trial = results.clone();
+            for &i in &alts {
+                let r = &mut trial[i];
+                let last = r.steps.last_mut().expect("filtered");
+                let (e, m) = last.alternative.clone().expect("filtered");
+                last.effect = e;
+                last.model = m.clone();
+                r.models[2] = m;
             }
-            let finals: Vec<JointModel> = results.iter().map(|r| r.models[2].clone()).collect();
-            let (d2, rep2) = pool.install(|| {
-                super::multibody::apply(rec, &with, &raw, &finals, opts.heldout_every, seed)
-            })?;
-            for i in found {
-                let d = &d2[i];
-                let refit = |m: &JointModel| {
-                    fit(
-                        m,
+            let kb: Vec<Vec<Effect>> = trial
+                .iter()
+                .map(|r| {
+                    r.steps
+                        .iter()
+                        .map(|s| s.effect)
+                        .chain(r.second_look.as_ref().map(|l| l.0.effect))
+                        .collect()
+                })
+                .collect();
+            // a second-look candidate's parameter and the term it is replayed with depend on
+            // each other: replay again while the refit moves the parameter by more than 5 %
+            let mut pass = 0;
+            let (d, rep) = loop {
+                let (d, rep) = pool.install(|| term_with(rec, model, &raw, &trial, true, opts))?;
+                pass += 1;
+                if pass == SECOND_LOOK_PASSES {
+                    break (d, rep);
+                }
+                let mut moved = false;
+                for &i in &looks {
+                    let r = &mut trial[i];
+                    let delay_found = r
+                        .steps
+                        .iter()
+                        .any(|s| s.effect == Effect::Delay && !s.common);
+                    let Some((look, _)) = r.second_look.as_mut() else {
+                        continue;
+                    };
+                    let (m1, _) = fit(
+                        &look.model,
                         &disc,
-                        &d.train,
-                        FitSpec::MOTOR,
-                        joint_seed(seed, d.joint, 7),
-                    )
-                    .0
+                        &d[i].train,
+                        FitSpec {
+                            delay: false,
+                            effect: Some(look.effect),
+                            refit_delay: delay_found,
+                        },
+                        joint_seed(seed, r.joint, 5),
+                    );
+                    let p0 = main_param(&look.effect.params_of(&look.model), look.effect);
+                    let p1 = main_param(&look.effect.params_of(&m1), look.effect);
+                    moved |= (p0 - p1).abs() > 0.05 * p0.abs().max(p1.abs());
+                    look.model = m1;
+                }
+                if !moved {
+                    break (d, rep);
+                }
+            };
+            // the joint's final model and SSEs without the change (on A, or as first found)
+            let without = |i: usize| -> (&JointModel, &JointData) {
+                match (&on_a[i], &a) {
+                    (Some(r), Some((da, _, _))) => (&r.models[2], &da[i]),
+                    _ => (&results[i].models[2], &data[i]),
+                }
+            };
+            let base: Vec<(f64, f64)> = (0..results.len())
+                .map(|i| {
+                    let (m, dd) = without(i);
+                    (sse(m, &disc, &dd.train).0, sse(m, &disc, &dd.test).0)
+                })
+                .collect();
+            let withouts: BTreeMap<usize, (JointModel, JointData)> = looks
+                .iter()
+                .map(|&i| {
+                    let (m, dd) = without(i);
+                    (i, (m.clone(), dd.clone()))
+                })
+                .collect();
+            for &i in &looks {
+                let Some((look, _)) = trial[i].second_look.clone() else {
+                    continue;
                 };
+                let dd = &d[i];
+                let (mut train0, mut test0) = base[i];
+                let (m_without, d_without) = &withouts[&i];
                 let r = &mut results[i];
-                r.models[1] = refit(&r.models[1]);
-                r.calibrated = pair(&r.models[1], &disc, d);
-                let mut before = sse(&r.models[1], &disc, &d.test).0;
-                for st in r.steps.iter_mut() {
-                    st.model = refit(&st.model);
-                    st.heldout_sse_before = before;
-                    st.heldout_sse_after = sse(&st.model, &disc, &d.test).0;
-                    before = st.heldout_sse_after;
+                let delay_found = r
+                    .steps
+                    .iter()
+                    .any(|s| s.effect == Effect::Delay && !s.common);
+                let (m1, s1) = fit(
+                    &look.model,
+                    &disc,
+                    &dd.train,
+                    FitSpec {
+                        delay: false,
+                        effect: Some(look.effect),
+                        refit_delay: delay_found,
+                    },
+                    joint_seed(seed, r.joint, 6),
+                );
+                let (t1, n_test) = sse(&m1, &disc, &dd.test);
+                // the model without the candidate, refitted from where the candidate's fit
+                // ended, as the joint would be without it: a fit that only converged better
+                // with one more parameter is no evidence for the effect
+                let mut m0 = m_without.clone();
+                m0.motor = MotorParams {
+                    delay_s: m_without.motor.delay_s,
+                    ..m1.motor
+                };
+                m0.term_weight = m1.term_weight;
+                let (m0, s0) = fit(
+                    &m0,
+                    &disc,
+                    &d_without.train,
+                    FitSpec::MOTOR,
+                    joint_seed(seed, r.joint, 3),
+                );
+                if s0 < train0 {
+                    train0 = s0;
+                    test0 = sse(&m0, &disc, &d_without.test).0;
                 }
-                if let Some(last) = r.steps.last() {
-                    r.models[2] = last.model.clone();
+                let n = dd.train.iter().map(|s| s.measured.len()).sum::<usize>();
+                let k_extra = look.effect.extra_params() as f64;
+                let dbic =
+                    r.n_eff * (s1.max(1e-300) / train0.max(1e-300)).ln() + k_extra * r.n_eff.ln();
+                let ratio = (t1 / test0.max(1e-300)).sqrt();
+                let gain = rmse_deg(test0, n_test) - rmse_deg(t1, n_test);
+                let params = look.effect.params_of(&m1);
+                let departs = match look.effect {
+                    // a joint-specific dead time departs from the one the joint already has
+                    Effect::Delay if r.models[2].delay_s() > 0.0 => {
+                        (m1.delay_s() - r.models[2].delay_s()).abs() >= 0.004
+                    }
+                    Effect::VelocityLimit => {
+                        let (p, q) = (params[0].1, params[1].1);
+                        (p - q).abs() > 0.15 * p.max(q)
+                    }
+                    _ => visible(look.effect, &params, opts),
+                };
+                let passed = departs
+                    && dbic < -opts.bic_threshold
+                    && ratio <= opts.heldout_ratio
+                    && gain >= opts.min_gain;
+                r.candidates.push(Candidate {
+                    round: r.steps.len(),
+                    effect: look.effect,
+                    params: params.clone(),
+                    delta_bic: dbic,
+                    heldout_ratio: ratio,
+                    passed,
+                    after_motor: look.effect == Effect::Backlash
+                        && m1.effects.backlash.as_ref().is_some_and(|b| b.after_motor),
+                    second_look: true,
+                });
+                r.second_look = None;
+                if passed {
+                    r.steps.push(Step {
+                        params,
+                        heldout_sse_before: test0,
+                        heldout_sse_after: t1,
+                        delta_bic: dbic,
+                        train_rmse_deg: (rmse_deg(train0, n), rmse_deg(s1, n)),
+                        second_look: true,
+                        model: m1.clone(),
+                        ..look
+                    });
+                    r.models[2] = m1;
                 }
-                r.final_ = pair(&r.models[2], &disc, d);
-                r.features_after =
-                    features(&d.train, &residuals(&r.models[2], &disc, &d.train), dt);
-                if let Some(m) = rep2.get(r.joint.name()) {
-                    rep.insert(r.joint.name().to_string(), m.clone());
-                }
-                data[i] = d.clone();
             }
+            for &i in &alts {
+                let dd = &d[i];
+                let test0 = base[i].1;
+                let r = &mut results[i];
+                let last = r.steps.last_mut().expect("filtered");
+                let (e, m) = last.alternative.take().expect("filtered");
+                let (m1, s1) = fit(
+                    &m,
+                    &disc,
+                    &dd.train,
+                    FitSpec {
+                        delay: false,
+                        effect: Some(e),
+                        refit_delay: false,
+                    },
+                    joint_seed(seed, r.joint, 4),
+                );
+                let (t1, n_test) = sse(&m1, &disc, &dd.test);
+                let n = dd.train.iter().map(|s| s.measured.len()).sum::<usize>();
+                let (kept, other) = (rmse_deg(test0, n_test), rmse_deg(t1, n_test));
+                last.replayed = Some((e, kept, other));
+                // the one that explains the held-out trials better on its own robot stays
+                if t1 < test0 {
+                    let before = last.heldout_sse_before;
+                    last.runner_up = Some((
+                        last.effect,
+                        (last.heldout_sse_after / before.max(1e-300)).sqrt(),
+                    ));
+                    last.replayed = Some((last.effect, other, kept));
+                    last.effect = e;
+                    last.params = e.params_of(&m1);
+                    last.heldout_sse_after = t1;
+                    last.train_rmse_deg.1 = rmse_deg(s1, n);
+                    last.model = m1.clone();
+                    r.models[2] = m1;
+                }
+            }
+            for r in results.iter_mut() {
+                r.second_look = None;
+            }
+            b = Some((d, rep, kb));
+        }
+        // the final term: from whichever robot has exactly the effects kept, else replayed anew
+        let want = key(&results);
+        let (d2, rep2) = match (a, b) {
+            (_, Some((d, rep, k))) if k == want => (d, rep),
+            (Some((d, rep, k)), _) if k == want => (d, rep),
+            _ => pool.install(|| term_with(rec, model, &raw, &results, false, opts))?,
+        };
+        for i in 0..results.len() {
+            if results[i].steps.is_empty() {
+                continue;
+            }
+            results[i] = refit_on(&results[i], &d2[i], &disc, dt, seed);
+            if let Some(m) = rep2.get(results[i].joint.name()) {
+                rep.insert(results[i].joint.name().to_string(), m.clone());
+            }
+            data[i] = d2[i].clone();
         }
     }
     let mut a = assemble(model, &raw, data, results, robot_delay, &disc);
@@ -419,6 +626,112 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
     }
     a.report.calibration.multibody = multibody;
     Ok(a)
+}
+
+/// The multibody term's servo matching per joint, as `multibody::apply` reports it.
+type TermReport = BTreeMap<String, super::multibody::MultibodyJoint>;
+
+/// `r` with its calibrated model and every step's model refitted (T, D, V_max) on `d`, and the
+/// held-out errors and residual features that go with them.
+fn refit_on(
+    r: &JointResult,
+    d: &JointData,
+    disc: &Discretisation,
+    dt: f64,
+    seed: u64,
+) -> JointResult {
+    let refit = |m: &JointModel| {
+        fit(
+            m,
+            disc,
+            &d.train,
+            FitSpec::MOTOR,
+            joint_seed(seed, d.joint, 7),
+        )
+        .0
+    };
+    let mut r = r.clone();
+    r.models[1] = refit(&r.models[1]);
+    r.calibrated = pair(&r.models[1], disc, d);
+    let mut before = sse(&r.models[1], disc, &d.test).0;
+    for st in r.steps.iter_mut() {
+        st.model = refit(&st.model);
+        st.heldout_sse_before = before;
+        st.heldout_sse_after = sse(&st.model, disc, &d.test).0;
+        before = st.heldout_sse_after;
+    }
+    if let Some(last) = r.steps.last() {
+        r.models[2] = last.model.clone();
+    }
+    r.final_ = pair(&r.models[2], disc, d);
+    r.features_after = features(&d.train, &residuals(&r.models[2], disc, &d.train), dt);
+    r
+}
+
+/// Whether a fitted stick band or offset is large enough to be a finding: play, a friction
+/// threshold or an offset smaller than the least error the workflow names (`min_gain`) cannot
+/// account for a gain that large, and a fit that lands there has used the parameter for
+/// something else (a model with one more parameter that converged better, or a simulated joint
+/// that a vanishing friction holds at every stop).
+fn visible(eff: Effect, params: &[(&'static str, f64)], opts: &GapOptions) -> bool {
+    match eff {
+        Effect::Backlash | Effect::CoulombFriction | Effect::SensorOffset => params
+            .first()
+            .is_some_and(|p| p.1.abs().to_degrees() >= opts.min_gain),
+        _ => true,
+    }
+}
+
+/// Most replays of a second look (the term and the candidate's parameter refitted in turn).
+const SECOND_LOOK_PASSES: usize = 4;
+
+/// The multibody term of every joint from the model's robot with each joint's found effects
+/// switched on (and, with `looks`, its second-look candidate), its servos matched to the joints'
+/// final models (`multibody::apply`). Runs on the caller's rayon pool.
+fn term_with(
+    rec: &Recording,
+    model: &ModelFile,
+    raw: &[JointData],
+    results: &[JointResult],
+    looks: bool,
+    opts: &GapOptions,
+) -> Result<(
+    Vec<JointData>,
+    BTreeMap<String, super::multibody::MultibodyJoint>,
+)> {
+    // the model's robot with only the found effects switched on (the joint models' own lags
+    // and rate limits are not the simulated servo's)
+    let mut with = model.clone();
+    let mut finals: Vec<JointModel> = Vec::with_capacity(results.len());
+    for r in results {
+        let look = r.second_look.as_ref().filter(|_| looks).map(|l| &l.0);
+        let source = look.map_or(&r.models[2], |l| &l.model);
+        finals.push(source.clone());
+        let (e, mut only) = (&source.effects, EffectSet::default());
+        for eff in r.steps.iter().chain(look).map(|st| st.effect) {
+            match eff {
+                Effect::Delay => only.delay = e.delay.clone(),
+                Effect::VelocityLimit => only.velocity_limit = e.velocity_limit.clone(),
+                Effect::Backlash => only.backlash = e.backlash.clone(),
+                Effect::CoulombFriction => only.coulomb_friction = e.coulomb_friction.clone(),
+                Effect::SensorOffset => only.sensor_offset = e.sensor_offset.clone(),
+                Effect::Gain => only.gain = e.gain.clone(),
+            }
+        }
+        if only == EffectSet::default() {
+            continue;
+        }
+        let name = r.joint.name().to_string();
+        let entry = with
+            .actuator
+            .joints
+            .get(&name)
+            .cloned()
+            .unwrap_or_default()
+            .merged_with(&only);
+        with.actuator.joints.insert(name, entry);
+    }
+    super::multibody::apply(rec, &with, raw, &finals, opts.heldout_every, opts.seed)
 }
 
 /// A dead time common to the joints, tried on one joint of a model that has none.
@@ -512,6 +825,7 @@ fn search_joint(
             heldout_ratio: (c.test.0 / c.test_before.max(1e-300)).sqrt(),
             passed: c.accepted,
             after_motor: false,
+            second_look: false,
         });
         if c.accepted {
             steps.push(Step {
@@ -524,6 +838,9 @@ fn search_joint(
                 train_rmse_deg: (rmse_deg(cur_train, n), rmse_deg(c.train.0, n)),
                 runner_up: None,
                 common: true,
+                second_look: false,
+                alternative: None,
+                replayed: None,
                 model: c.model.clone(),
             });
             current = c.model.clone();
@@ -532,6 +849,7 @@ fn search_joint(
         }
     }
     let has_delay = has_delay || !steps.is_empty();
+    let mut second_look = None;
     for round in 0..opts.max_effects_per_joint {
         if rmse_deg(cur_test, n_test) < opts.floor {
             break;
@@ -556,6 +874,8 @@ fn search_joint(
             cur_test = sse(&current, disc, &d.test).0;
         }
         let mut best: Option<(f64, Step)> = None;
+        let mut near: Option<(f64, Step)> = None;
+        let mut passed_models: Vec<(Effect, JointModel)> = vec![];
         for (k, eff) in Effect::ALL.into_iter().enumerate() {
             // each effect once; the joint's own dead time may still depart from a common one
             if steps.iter().any(|s| s.effect == eff && !s.common) {
@@ -586,7 +906,7 @@ fn search_joint(
                     let (p, q) = (params[0].1, params[1].1);
                     (p - q).abs() > 0.15 * p.max(q)
                 }
-                _ => true,
+                _ => visible(eff, &params, opts),
             };
             let gain_deg = rmse_deg(cur_test, n_test) - rmse_deg(t1, n_test);
             let passed = departs
@@ -602,12 +922,26 @@ fn search_joint(
                 passed,
                 after_motor: eff == Effect::Backlash
                     && m1.effects.backlash.as_ref().is_some_and(|b| b.after_motor),
+                second_look: false,
             });
+            // a candidate the training data support, which the held-out trials support only in
+            // part, is looked at again with the multibody term of a robot that has it
+            let nearly =
+                !passed && departs && dbic < -opts.bic_threshold && ratio <= opts.second_look_ratio;
             if passed {
+                passed_models.push((eff, m1.clone()));
+            }
+            if passed || nearly {
                 // choose by held-out error with the parameter penalty
                 let score = n_eff * (t1.max(1e-300) / n_test as f64).ln() + k_extra * n_eff.ln();
-                if best.as_ref().is_none_or(|b| score < b.0) {
-                    best = Some((
+                // a second look goes to the one the training data support most
+                let (slot, score) = if passed {
+                    (&mut best, score)
+                } else {
+                    (&mut near, dbic)
+                };
+                if slot.as_ref().is_none_or(|b| score < b.0) {
+                    *slot = Some((
                         score,
                         Step {
                             effect: eff,
@@ -619,13 +953,19 @@ fn search_joint(
                             train_rmse_deg: (rmse_deg(cur_train, n), rmse_deg(s1, n)),
                             runner_up: None,
                             common: false,
+                            second_look: false,
+                            alternative: None,
+                            replayed: None,
                             model: m1,
                         },
                     ));
                 }
             }
         }
-        let Some((_, mut step)) = best else { break };
+        let Some((_, mut step)) = best else {
+            second_look = near.map(|(_, st)| (st, cur_train));
+            break;
+        };
         // say when another candidate explains the data almost as well (play and dry friction
         // both leave a stick band and are hard to tell apart on a servo that does not overshoot)
         if let Some(r) = candidates
@@ -636,6 +976,7 @@ fn search_joint(
             let mine = (step.heldout_sse_after / step.heldout_sse_before.max(1e-300)).sqrt();
             if r.heldout_ratio <= 1.15 * mine {
                 step.runner_up = Some((r.effect, r.heldout_ratio));
+                step.alternative = passed_models.iter().find(|(e, _)| *e == r.effect).cloned();
             }
         }
         if delay_found {
@@ -696,6 +1037,7 @@ fn search_joint(
         n_eff,
         steps,
         candidates,
+        second_look: if opts.multibody { second_look } else { None },
         models: [m_in.clone(), m_cal.clone(), current],
     }
 }
@@ -823,14 +1165,23 @@ fn assemble(
             rmse_deg(st.heldout_sse_before, st.heldout_n),
             rmse_deg(st.heldout_sse_after, st.heldout_n),
             st.delta_bic,
-            match st.runner_up {
-                Some((e, r)) => format!(
+            match (st.replayed, st.runner_up) {
+                (Some((e, mine, other)), _) => format!(
+                    "; {} fits nearly as well, so each was replayed on the model's robot: \
+                     held-out {:.3}° with {} against {:.3}° with {}",
+                    e.name(),
+                    mine,
+                    st.effect.name(),
+                    other,
+                    e.name()
+                ),
+                (None, Some((e, r))) => format!(
                     "; {} fits nearly as well (held-out ratio {:.2} vs {:.2})",
                     e.name(),
                     r,
                     (st.heldout_sse_after / st.heldout_sse_before.max(1e-300)).sqrt()
                 ),
-                None => String::new(),
+                (None, None) => String::new(),
             },
             if g.members.len() > 1 {
                 format!("; the same on {} more joint(s)", g.members.len() - 1)

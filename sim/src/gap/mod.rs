@@ -13,6 +13,11 @@
 //!    the best one per joint only when it is significant on the training trials (BIC with the
 //!    sample count corrected for the residual's autocorrelation) *and* it shrinks the joint's
 //!    held-out error by a clear margin; repeat until nothing more helps;
+//! 4a. with the multibody term ([`multibody`]), replay the found effects on the model's robot and
+//!    judge each joint again on the term of that robot: where two candidates explain a joint
+//!    nearly equally (play and dry friction), each is replayed and the one with the lower held-out
+//!    error stays; a candidate that passed the BIC test but shrank the held-out error to only
+//!    `second_look_ratio` is replayed and judged again by every test;
 //! 5. write the model with the found effects;
 //! 6. report: `report.json` (fixed shape, [`Report`]), plus what the CLI turns into report.md and
 //!    plots.
@@ -134,6 +139,11 @@ pub struct GapOptions {
     pub floor: f64,
     /// Add the model's multibody term (`gap::multibody`) to the joint models.
     pub multibody: bool,
+    /// A candidate that passes the BIC test but shrinks the held-out RMSE only to this fraction
+    /// (above `heldout_ratio`) gets a second look: the multibody term is recomputed from the
+    /// model's robot with the candidate switched on, and the candidate is judged again by every
+    /// test (`gap::joints`). The term of a robot without the effect can hide part of it.
+    pub second_look_ratio: f64,
 }
 
 impl Default for GapOptions {
@@ -148,6 +158,7 @@ impl Default for GapOptions {
             min_gain: 0.08,
             floor: 0.1,
             multibody: true,
+            second_look_ratio: 0.9,
         }
     }
 }
