@@ -391,8 +391,12 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
             let mut trial = results.clone();
             for &i in &alts {
                 let r = &mut trial[i];
-                let last = r.steps.last_mut().expect("filtered");
-                let (e, m) = last.alternative.clone().expect("filtered");
+                let Some(last) = r.steps.last_mut() else {
+                    continue;
+                };
+                let Some((e, m)) = last.alternative.clone() else {
+                    continue;
+                };
                 last.effect = e;
                 last.model = m.clone();
                 r.models[2] = m;
@@ -466,6 +470,48 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                     (i, (m.clone(), dd.clone()))
                 })
                 .collect();
+            // (before the second looks, which may add a step after the one an alternative trails)
+            for &i in &alts {
+                let dd = &d[i];
+                let test0 = base[i].1;
+                let r = &mut results[i];
+                let Some(last) = r.steps.last_mut() else {
+                    continue;
+                };
+                let Some((e, m)) = last.alternative.take() else {
+                    continue;
+                };
+                let (m1, s1) = fit(
+                    &m,
+                    &disc,
+                    &dd.train,
+                    FitSpec {
+                        delay: false,
+                        effect: Some(e),
+                        refit_delay: false,
+                    },
+                    joint_seed(seed, r.joint, 4),
+                );
+                let (t1, n_test) = sse(&m1, &disc, &dd.test);
+                let n = dd.train.iter().map(|s| s.measured.len()).sum::<usize>();
+                let (kept, other) = (rmse_deg(test0, n_test), rmse_deg(t1, n_test));
+                last.replayed = Some((e, kept, other));
+                // the one that explains the held-out trials better on its own robot stays
+                if t1 < test0 {
+                    let before = last.heldout_sse_before;
+                    last.runner_up = Some((
+                        last.effect,
+                        (last.heldout_sse_after / before.max(1e-300)).sqrt(),
+                    ));
+                    last.replayed = Some((last.effect, other, kept));
+                    last.effect = e;
+                    last.params = e.params_of(&m1);
+                    last.heldout_sse_after = t1;
+                    last.train_rmse_deg.1 = rmse_deg(s1, n);
+                    last.model = m1.clone();
+                    r.models[2] = m1;
+                }
+            }
             for &i in &looks {
                 let Some((look, _)) = trial[i].second_look.clone() else {
                     continue;
@@ -555,43 +601,6 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                         model: m1.clone(),
                         ..look
                     });
-                    r.models[2] = m1;
-                }
-            }
-            for &i in &alts {
-                let dd = &d[i];
-                let test0 = base[i].1;
-                let r = &mut results[i];
-                let last = r.steps.last_mut().expect("filtered");
-                let (e, m) = last.alternative.take().expect("filtered");
-                let (m1, s1) = fit(
-                    &m,
-                    &disc,
-                    &dd.train,
-                    FitSpec {
-                        delay: false,
-                        effect: Some(e),
-                        refit_delay: false,
-                    },
-                    joint_seed(seed, r.joint, 4),
-                );
-                let (t1, n_test) = sse(&m1, &disc, &dd.test);
-                let n = dd.train.iter().map(|s| s.measured.len()).sum::<usize>();
-                let (kept, other) = (rmse_deg(test0, n_test), rmse_deg(t1, n_test));
-                last.replayed = Some((e, kept, other));
-                // the one that explains the held-out trials better on its own robot stays
-                if t1 < test0 {
-                    let before = last.heldout_sse_before;
-                    last.runner_up = Some((
-                        last.effect,
-                        (last.heldout_sse_after / before.max(1e-300)).sqrt(),
-                    ));
-                    last.replayed = Some((last.effect, other, kept));
-                    last.effect = e;
-                    last.params = e.params_of(&m1);
-                    last.heldout_sse_after = t1;
-                    last.train_rmse_deg.1 = rmse_deg(s1, n);
-                    last.model = m1.clone();
                     r.models[2] = m1;
                 }
             }
