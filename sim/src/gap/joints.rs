@@ -363,18 +363,8 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                 .map(|r| r.steps.iter().map(|s| s.effect).collect())
                 .collect()
         };
-        // A: the robot with the found effects; each joint's models refitted on its term
-        let mut a: Option<(Vec<JointData>, TermReport, Vec<Vec<Effect>>)> = None;
-        let mut on_a: Vec<Option<JointResult>> = vec![None; results.len()];
-        if results.iter().any(|r| !r.steps.is_empty()) {
-            let (d, rep) = pool.install(|| term_with(rec, model, &raw, &results, false, opts))?;
-            for (i, r) in results.iter().enumerate() {
-                on_a[i] = Some(refit_on(r, &d[i], &disc, dt, seed));
-            }
-            a = Some((d, rep, key(&results)));
-        }
-        // B: the same robot with every second-look candidate switched on and every look-alike
-        // runner-up in place of the effect it trails; each is judged against A
+        // the joints judged again on a robot B: the same robot with every second-look candidate
+        // switched on and every look-alike runner-up in place of the effect it trails
         let looks: Vec<usize> = (0..results.len())
             .filter(|&i| results[i].second_look.is_some())
             .collect();
@@ -386,6 +376,17 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                     .is_some_and(|s| s.alternative.is_some() && !s.common)
             })
             .collect();
+        // A: the robot with the found effects, and the joints judged again refitted on its term
+        // (the joints that stay as they are get their final refit once, at the end)
+        let mut a: Option<(Vec<JointData>, TermReport, Vec<Vec<Effect>>)> = None;
+        let mut on_a: Vec<Option<JointResult>> = vec![None; results.len()];
+        if results.iter().any(|r| !r.steps.is_empty()) {
+            let (d, rep) = pool.install(|| term_with(rec, model, &raw, &results, false, opts))?;
+            for &i in looks.iter().chain(&alts) {
+                on_a[i] = Some(refit_on(&results[i], &d[i], &disc, dt, seed));
+            }
+            a = Some((d, rep, key(&results)));
+        }
         let mut b: Option<(Vec<JointData>, TermReport, Vec<Vec<Effect>>)> = None;
         if !looks.is_empty() || !alts.is_empty() {
             let mut trial = results.clone();
