@@ -249,6 +249,24 @@ fn dry_friction_and_play_that_fit_a_joint_alike_are_told_apart_by_replaying_each
 }
 
 #[test]
+fn a_near_miss_friction_on_a_hip_that_carries_the_leg_is_named_when_judged_on_the_robot() {
+    // benchmark data set 15: dry friction (threshold 0.010 rad) on a hip pitch that carries the
+    // whole hung-up leg, beside play on its knee. On the joint model with the lag-matched term
+    // it takes the held-out error only to 0.73× (a finding needs 0.7×), and the hip stayed at
+    // 0.39°. Judged again on the robot, its servo fitted through replays with and without the
+    // candidate, it must be named with its threshold within 20 %, and the set's gap must shrink
+    // at least 3× as the issue asks of every finding
+    let cfg = WorldConfig::embedded();
+    let (_, sc) = run_case(&cfg, 15, false, 1, &GapOptions::default()).unwrap();
+    assert!(sc.hit, "set 15: {:?}", sc.found);
+    for e in &sc.param_error {
+        let e = e.expect("every hidden effect found");
+        assert!(e <= 0.2, "parameter error {e}");
+    }
+    assert!(sc.shrink >= 3.0, "shrink {}", sc.shrink);
+}
+
+#[test]
 fn on_data_from_another_generator_dead_time_gain_limit_and_offset_are_named_with_their_parameters()
 {
     // the cascade-servo generator of sim/src/gap/independent.rs shares no code with the simulator

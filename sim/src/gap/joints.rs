@@ -12,7 +12,7 @@ use crate::motor::data::Recording;
 use crate::motor::model::{Discretisation, MotorParams};
 use rayon::prelude::*;
 use serde::Serialize;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// One joint's data split into training and held-out trials.
 #[derive(Clone, Debug)]
@@ -57,6 +57,10 @@ pub struct Step {
     /// The runner-up and this effect each replayed on the model's robot: the other effect, and
     /// the held-out RMSE (deg) with this effect and with the other.
     pub replayed: Option<(Effect, f64, f64)>,
+    /// Judged on the simulated robot (`gap::replayfit`): the joint's fitted servo gains (kp, kd
+    /// multiples) with the effect, and the held-out RMSE (deg) of the replayed joint without and
+    /// with it.
+    pub on_robot: Option<(f64, f64, f64, f64)>,
     /// The model after the step.
     #[serde(skip)]
     pub model: JointModel,
@@ -290,8 +294,15 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
     let raw = data.clone();
     let (mut data, calibrated, mut multibody) = if opts.multibody {
         let (d, r, c) = pool.install(|| {
-            let (d, r) =
-                super::multibody::apply(rec, model, &data, &calibrated, opts.heldout_every, seed)?;
+            let (d, r) = super::multibody::apply(
+                rec,
+                model,
+                &data,
+                &calibrated,
+                opts.heldout_every,
+                seed,
+                &BTreeMap::new(),
+            )?;
             // the joint models recalibrated with the term in place
             let c = super::multibody::calibrate(&d, &calibrated, seed ^ 0x5EED);
             Ok::<_, SimError>((d, r, c))
@@ -357,6 +368,8 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
     // effects and its servo matched to the final lag; every model of the joint is refitted
     // (T, D, V_max) and judged with that term
     if let Some(rep) = multibody.as_mut() {
+        // servo gains fitted through replays for a joint judged on the robot (`replayfit`)
+        let mut fixed: BTreeMap<Joint, (f64, f64)> = BTreeMap::new();
         let key = |results: &[JointResult]| -> Vec<Vec<Effect>> {
             results
                 .iter()
@@ -381,7 +394,8 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
         let mut a: Option<(Vec<JointData>, TermReport, Vec<Vec<Effect>>)> = None;
         let mut on_a: Vec<Option<JointResult>> = vec![None; results.len()];
         if results.iter().any(|r| !r.steps.is_empty()) {
-            let (d, rep) = pool.install(|| term_with(rec, model, &raw, &results, false, opts))?;
+            let (d, rep) =
+                pool.install(|| term_with(rec, model, &raw, &results, false, opts, &fixed))?;
             for &i in looks.iter().chain(&alts) {
                 on_a[i] = Some(refit_on(&results[i], &d[i], &disc, dt, seed));
             }
@@ -416,7 +430,8 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
             // each other: replay again while the refit moves the parameter by more than 5 %
             let mut pass = 0;
             let (d, rep) = loop {
-                let (d, rep) = pool.install(|| term_with(rec, model, &raw, &trial, true, opts))?;
+                let (d, rep) =
+                    pool.install(|| term_with(rec, model, &raw, &trial, true, opts, &fixed))?;
                 pass += 1;
                 if pass == SECOND_LOOK_PASSES {
                     break (d, rep);
@@ -518,6 +533,132 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                     continue;
                 };
                 let dd = &d[i];
+                let eff = look.effect;
+                let p_look = super::replayfit::param(&look.model.effects, eff)
+                    .filter(|_| super::replayfit::judged_by_replay(eff));
+                if let Some(p_look) = p_look {
+                    // judged on the simulated robot, the joint's servo fitted to the readings
+                    // with and without the candidate (`replayfit`)
+                    let j = results[i].joint;
+                    let (with_a, _) = robot_with(model, &results, false);
+                    let mut with_b = with_a.clone();
+                    let mut only = EffectSet::default();
+                    let e = &look.model.effects;
+                    match eff {
+                        Effect::Backlash => only.backlash = e.backlash.clone(),
+                        Effect::CoulombFriction => {
+                            only.coulomb_friction = e.coulomb_friction.clone()
+                        }
+                        Effect::SensorOffset => only.sensor_offset = e.sensor_offset.clone(),
+                        Effect::Gain => only.gain = e.gain.clone(),
+                        _ => {}
+                    }
+                    let entry = with_b
+                        .actuator
+                        .joints
+                        .get(j.name())
+                        .cloned()
+                        .unwrap_or_default()
+                        .merged_with(&only);
+                    with_b.actuator.joints.insert(j.name().to_string(), entry);
+                    let emb = crate::config::WorldConfig::embedded();
+                    let (mut cfg_a, mut cfg_b) =
+                        (with_a.apply_to_world(&emb), with_b.apply_to_world(&emb));
+                    let base_cfg = model.apply_to_world(&emb);
+                    // every recorded servo as the term's matching left it (the neighbours'
+                    // gains move this joint too); this one's is fitted
+                    let matched: &TermReport = a.as_ref().map_or(&rep, |(_, r, _)| r);
+                    for (name, m) in matched {
+                        let Some(jn) = Joint::from_name(name) else {
+                            continue;
+                        };
+                        let mut g = base_cfg.gains_for(jn).clone();
+                        g.kp_nm_per_rad *= m.kp_scale;
+                        g.kd_nms_per_rad *= m.kd_scale;
+                        cfg_a.servo.joints.insert(name.to_string(), g.clone());
+                        cfg_b.servo.joints.insert(name.to_string(), g);
+                    }
+                    let start = matched
+                        .get(j.name())
+                        .map_or((1.0, 1.0), |m| (m.kp_scale, m.kd_scale));
+                    let test_ids: BTreeSet<u64> = raw[i].test.iter().map(|s| s.trial).collect();
+                    let (fa, fb) = pool.install(|| {
+                        rayon::join(
+                            || {
+                                super::replayfit::fit_on_robot(
+                                    &cfg_a, &base_cfg, rec, j, &test_ids, start, None,
+                                )
+                            },
+                            || {
+                                super::replayfit::fit_on_robot(
+                                    &cfg_b,
+                                    &base_cfg,
+                                    rec,
+                                    j,
+                                    &test_ids,
+                                    start,
+                                    Some((eff, p_look)),
+                                )
+                            },
+                        )
+                    });
+                    let (fa, fb) = (fa?, fb?);
+                    let r = &mut results[i];
+                    let k_extra = eff.extra_params() as f64;
+                    let dbic = r.n_eff * (fb.train.0.max(1e-300) / fa.train.0.max(1e-300)).ln()
+                        + k_extra * r.n_eff.ln();
+                    let ratio = (fb.test.0 / fa.test.0.max(1e-300)).sqrt();
+                    let (ra, rb) = (
+                        rmse_deg(fa.test.0, fa.test.1),
+                        rmse_deg(fb.test.0, fb.test.1),
+                    );
+                    let mut m1 = look.model.clone();
+                    super::replayfit::set_param(&mut m1.effects, eff, fb.param.unwrap_or(p_look));
+                    let params = eff.params_of(&m1);
+                    let passed = visible(eff, &params, opts)
+                        && dbic < -opts.bic_threshold
+                        && ratio <= opts.heldout_ratio
+                        && ra - rb >= opts.min_gain;
+                    r.candidates.push(Candidate {
+                        round: r.steps.len(),
+                        effect: eff,
+                        params: params.clone(),
+                        delta_bic: dbic,
+                        heldout_ratio: ratio,
+                        passed,
+                        after_motor: eff == Effect::Backlash
+                            && m1.effects.backlash.as_ref().is_some_and(|b| b.after_motor),
+                        second_look: true,
+                    });
+                    r.second_look = None;
+                    if passed {
+                        // the joint model with the effect at the robot's value, on B's term
+                        let (m1, _) = fit(
+                            &m1,
+                            &disc,
+                            &dd.train,
+                            FitSpec::MOTOR,
+                            joint_seed(seed, r.joint, 6),
+                        );
+                        r.steps.push(Step {
+                            params,
+                            heldout_sse_before: fa.test.0,
+                            heldout_sse_after: fb.test.0,
+                            delta_bic: dbic,
+                            train_rmse_deg: (
+                                rmse_deg(fa.train.0, fa.train.1),
+                                rmse_deg(fb.train.0, fb.train.1),
+                            ),
+                            second_look: true,
+                            on_robot: Some((fb.kp_scale, fb.kd_scale, ra, rb)),
+                            model: m1.clone(),
+                            ..look
+                        });
+                        r.models[2] = m1;
+                        fixed.insert(j, (fb.kp_scale, fb.kd_scale));
+                    }
+                    continue;
+                }
                 let (mut train0, mut test0) = base[i];
                 let (m_without, d_without) = &withouts[&i];
                 let r = &mut results[i];
@@ -613,9 +754,9 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
         // the final term: from whichever robot has exactly the effects kept, else replayed anew
         let want = key(&results);
         let (d2, rep2) = match (a, b) {
-            (_, Some((d, rep, k))) if k == want => (d, rep),
-            (Some((d, rep, k)), _) if k == want => (d, rep),
-            _ => pool.install(|| term_with(rec, model, &raw, &results, false, opts))?,
+            (_, Some((d, rep, k))) if k == want && fixed.is_empty() => (d, rep),
+            (Some((d, rep, k)), _) if k == want && fixed.is_empty() => (d, rep),
+            _ => pool.install(|| term_with(rec, model, &raw, &results, false, opts, &fixed))?,
         };
         for i in 0..results.len() {
             if results[i].steps.is_empty() {
@@ -695,20 +836,13 @@ fn visible(eff: Effect, params: &[(&'static str, f64)], opts: &GapOptions) -> bo
 /// Most replays of a second look (the term and the candidate's parameter refitted in turn).
 const SECOND_LOOK_PASSES: usize = 4;
 
-/// The multibody term of every joint from the model's robot with each joint's found effects
-/// switched on (and, with `looks`, its second-look candidate), its servos matched to the joints'
-/// final models (`multibody::apply`). Runs on the caller's rayon pool.
-fn term_with(
-    rec: &Recording,
+/// The model's robot with each joint's found effects switched on (and, with `looks`, its
+/// second-look candidate), and the joint models the servos are matched to.
+fn robot_with(
     model: &ModelFile,
-    raw: &[JointData],
     results: &[JointResult],
     looks: bool,
-    opts: &GapOptions,
-) -> Result<(
-    Vec<JointData>,
-    BTreeMap<String, super::multibody::MultibodyJoint>,
-)> {
+) -> (ModelFile, Vec<JointModel>) {
     // the model's robot with only the found effects switched on (the joint models' own lags
     // and rate limits are not the simulated servo's)
     let mut with = model.clone();
@@ -741,7 +875,31 @@ fn term_with(
             .merged_with(&only);
         with.actuator.joints.insert(name, entry);
     }
-    super::multibody::apply(rec, &with, raw, &finals, opts.heldout_every, opts.seed)
+    (with, finals)
+}
+
+/// The multibody term of every joint from [`robot_with`]'s robot, its servos matched to the
+/// joints' final models (`multibody::apply`) except those in `fixed`. Runs on the caller's
+/// rayon pool.
+fn term_with(
+    rec: &Recording,
+    model: &ModelFile,
+    raw: &[JointData],
+    results: &[JointResult],
+    looks: bool,
+    opts: &GapOptions,
+    fixed: &BTreeMap<Joint, (f64, f64)>,
+) -> Result<(Vec<JointData>, TermReport)> {
+    let (with, finals) = robot_with(model, results, looks);
+    super::multibody::apply(
+        rec,
+        &with,
+        raw,
+        &finals,
+        opts.heldout_every,
+        opts.seed,
+        fixed,
+    )
 }
 
 /// A dead time common to the joints, tried on one joint of a model that has none.
@@ -851,6 +1009,7 @@ fn search_joint(
                 second_look: false,
                 alternative: None,
                 replayed: None,
+                on_robot: None,
                 model: c.model.clone(),
             });
             current = c.model.clone();
@@ -966,6 +1125,7 @@ fn search_joint(
                             second_look: false,
                             alternative: None,
                             replayed: None,
+                            on_robot: None,
                             model: m1,
                         },
                     ));
@@ -1175,8 +1335,13 @@ fn assemble(
             rmse_deg(st.heldout_sse_before, st.heldout_n),
             rmse_deg(st.heldout_sse_after, st.heldout_n),
             st.delta_bic,
-            match (st.replayed, st.runner_up) {
-                (Some((e, mine, other)), _) => format!(
+            match (st.replayed, st.runner_up, st.on_robot) {
+                (_, _, Some((kp, kd, without, with))) => format!(
+                    "; judged again on the simulated robot with its servo fitted to the readings \
+                     (kp × {kp:.2}, kd × {kd:.2}): held-out {without:.3}° without it against \
+                     {with:.3}° with it"
+                ),
+                (Some((e, mine, other)), _, _) => format!(
                     "; {} fits nearly as well, so each was replayed on the model's robot: \
                      held-out {:.3}° with {} against {:.3}° with {}",
                     e.name(),
@@ -1185,13 +1350,13 @@ fn assemble(
                     other,
                     e.name()
                 ),
-                (None, Some((e, r))) => format!(
+                (None, Some((e, r)), None) => format!(
                     "; {} fits nearly as well (held-out ratio {:.2} vs {:.2})",
                     e.name(),
                     r,
                     (st.heldout_sse_after / st.heldout_sse_before.max(1e-300)).sqrt()
                 ),
-                (None, None) => String::new(),
+                (None, None, None) => String::new(),
             },
             if g.members.len() > 1 {
                 format!("; the same on {} more joint(s)", g.members.len() - 1)

@@ -37,6 +37,7 @@ pub mod independent;
 pub mod joints;
 pub mod model;
 pub mod multibody;
+pub mod replayfit;
 pub mod synth;
 
 use serde::{Deserialize, Serialize};

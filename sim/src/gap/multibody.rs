@@ -125,8 +125,9 @@ pub fn calibrate(data: &[JointData], start: &[JointModel], seed: u64) -> Vec<Joi
 
 /// Computes the multibody term for `data` (split from `rec`), whose joint models were calibrated
 /// to `calibrated`. Returns the data with the term set on every segment and the servo matching
-/// (recalibrating the joint models with the term, and [`set_weights`], are the caller's). Runs on
-/// the caller's rayon pool.
+/// (recalibrating the joint models with the term, and [`set_weights`], are the caller's). The
+/// joints in `fixed` keep the gain multiples given there instead of being matched. Runs on the
+/// caller's rayon pool.
 pub fn apply(
     rec: &Recording,
     model: &ModelFile,
@@ -134,6 +135,7 @@ pub fn apply(
     calibrated: &[JointModel],
     heldout_every: usize,
     seed: u64,
+    fixed: &BTreeMap<Joint, (f64, f64)>,
 ) -> Result<(Vec<JointData>, BTreeMap<String, MultibodyJoint>)> {
     let disc = Discretisation::default();
     let base = model.apply_to_world(&WorldConfig::embedded());
@@ -148,9 +150,14 @@ pub fn apply(
     let mut scales = BTreeMap::new();
     for ((d, m_sim), m_data) in d0.iter().zip(&c0).zip(calibrated) {
         let r = m_sim.motor.t_s / m_data.motor.t_s;
-        let kp_s = (r * r).clamp(GAIN_SCALE_RANGE.0, GAIN_SCALE_RANGE.1);
-        let kd_s =
-            (m_data.motor.d / m_sim.motor.d * r).clamp(GAIN_SCALE_RANGE.0, GAIN_SCALE_RANGE.1);
+        let (kp_s, kd_s) = match fixed.get(&d.joint) {
+            // gains fitted through replays (`gap::replayfit`) stand as they are
+            Some(&g) => g,
+            None => (
+                (r * r).clamp(GAIN_SCALE_RANGE.0, GAIN_SCALE_RANGE.1),
+                (m_data.motor.d / m_sim.motor.d * r).clamp(GAIN_SCALE_RANGE.0, GAIN_SCALE_RANGE.1),
+            ),
+        };
         let mut g = base.gains_for(d.joint).clone();
         g.kp_nm_per_rad *= kp_s;
         g.kd_nms_per_rad *= kd_s;
