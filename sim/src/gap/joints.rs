@@ -543,16 +543,7 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                     let (with_a, _) = robot_with(model, &results, false);
                     let mut with_b = with_a.clone();
                     let mut only = EffectSet::default();
-                    let e = &look.model.effects;
-                    match eff {
-                        Effect::Backlash => only.backlash = e.backlash.clone(),
-                        Effect::CoulombFriction => {
-                            only.coulomb_friction = e.coulomb_friction.clone()
-                        }
-                        Effect::SensorOffset => only.sensor_offset = e.sensor_offset.clone(),
-                        Effect::Gain => only.gain = e.gain.clone(),
-                        _ => {}
-                    }
+                    copy_effect(&look.model.effects, eff, &mut only);
                     let entry = with_b
                         .actuator
                         .joints
@@ -836,6 +827,18 @@ fn visible(eff: Effect, params: &[(&'static str, f64)], opts: &GapOptions) -> bo
 /// Most replays of a second look (the term and the candidate's parameter refitted in turn).
 const SECOND_LOOK_PASSES: usize = 4;
 
+/// Copies effect `eff` of `from` into `to`.
+fn copy_effect(from: &EffectSet, eff: Effect, to: &mut EffectSet) {
+    match eff {
+        Effect::Delay => to.delay = from.delay.clone(),
+        Effect::VelocityLimit => to.velocity_limit = from.velocity_limit.clone(),
+        Effect::Backlash => to.backlash = from.backlash.clone(),
+        Effect::CoulombFriction => to.coulomb_friction = from.coulomb_friction.clone(),
+        Effect::SensorOffset => to.sensor_offset = from.sensor_offset.clone(),
+        Effect::Gain => to.gain = from.gain.clone(),
+    }
+}
+
 /// The model's robot with each joint's found effects switched on (and, with `looks`, its
 /// second-look candidate), and the joint models the servos are matched to.
 fn robot_with(
@@ -851,16 +854,9 @@ fn robot_with(
         let look = r.second_look.as_ref().filter(|_| looks).map(|l| &l.0);
         let source = look.map_or(&r.models[2], |l| &l.model);
         finals.push(source.clone());
-        let (e, mut only) = (&source.effects, EffectSet::default());
+        let mut only = EffectSet::default();
         for eff in r.steps.iter().chain(look).map(|st| st.effect) {
-            match eff {
-                Effect::Delay => only.delay = e.delay.clone(),
-                Effect::VelocityLimit => only.velocity_limit = e.velocity_limit.clone(),
-                Effect::Backlash => only.backlash = e.backlash.clone(),
-                Effect::CoulombFriction => only.coulomb_friction = e.coulomb_friction.clone(),
-                Effect::SensorOffset => only.sensor_offset = e.sensor_offset.clone(),
-                Effect::Gain => only.gain = e.gain.clone(),
-            }
+            copy_effect(&source.effects, eff, &mut only);
         }
         if only == EffectSet::default() {
             continue;

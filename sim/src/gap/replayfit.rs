@@ -173,7 +173,6 @@ pub fn fit_on_robot(
     let mut best = cost(&x)?;
     let mut replays = 1;
     'search: while step.iter().any(|&s| s >= MIN_STEP) {
-        let mut moved = false;
         for k in 0..x.len() {
             if step[k] < MIN_STEP {
                 continue;
@@ -190,16 +189,13 @@ pub fn fit_on_robot(
             if cu < best && cu <= cd {
                 best = cu;
                 x = up;
-                moved = true;
             } else if cd < best {
                 best = cd;
                 x = down;
-                moved = true;
             } else {
                 step[k] *= 0.5;
             }
         }
-        let _ = moved;
     }
     let (train, test) = sse_of(&cfg_at(&x), rec, joint, test_ids)?;
     Ok(RobotFit {
