@@ -6,7 +6,7 @@ use clap::{Args, ValueEnum};
 use nao_kick_sim::gap::ball::{self, BallRecording};
 use nao_kick_sim::gap::bench::{self, CaseScore};
 use nao_kick_sim::gap::fit::Effect;
-use nao_kick_sim::gap::joints::{analyse, Analysis};
+use nao_kick_sim::gap::joints::{analyse_with_progress, Analysis};
 use nao_kick_sim::gap::model::ModelFile;
 use nao_kick_sim::gap::{GapOptions, Report};
 use nao_kick_sim::io::write_atomic;
@@ -122,7 +122,9 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
                 Recording::parse(&text, &name)?
             };
             let t = std::time::Instant::now();
-            let an = analyse(&rec, &model_in, &opts)?;
+            let an = with_stages(t, |progress| {
+                analyse_with_progress(&rec, &model_in, &opts, progress)
+            })?;
             let secs = t.elapsed().as_secs_f64();
             write_outputs_joints(&a.out, &an, &model_in, secs)?;
             print_summary(&an.report, &a.out);
@@ -160,6 +162,30 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Runs `work`, showing the stage it reports: a spinner with the elapsed time on a terminal,
+/// otherwise one line per stage on stderr.
+fn with_stages<T>(
+    start: std::time::Instant,
+    work: impl FnOnce(nao_kick_sim::gap::joints::Progress) -> nao_kick_sim::Result<T>,
+) -> Result<T> {
+    use std::io::IsTerminal;
+    if std::io::stderr().is_terminal() {
+        let bar = indicatif::ProgressBar::new_spinner();
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} [{elapsed}] {msg}")
+                .expect("a valid template"),
+        );
+        bar.enable_steady_tick(std::time::Duration::from_millis(200));
+        let out = work(&|stage: &str| bar.set_message(stage.to_string()));
+        bar.finish_and_clear();
+        Ok(out?)
+    } else {
+        Ok(work(&|stage: &str| {
+            eprintln!("[{:6.1} s] {stage}", start.elapsed().as_secs_f64())
+        })?)
+    }
 }
 
 /// The `--measured` file's text and name.
@@ -333,8 +359,13 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
             .candidates
             .iter()
             .map(|c| {
+                let hopeless = c.hopeless_deg.map_or(String::new(), |ra| {
+                    format!(
+                        ", given up: without it the robot is {ra:.3}° off the held-out readings, less than a finding must gain"
+                    )
+                });
                 format!(
-                    "{}r{} {}{} {:.2}/{:.0}{} ({})",
+                    "{}r{} {}{} {:.2}/{:.0}{} ({}{hopeless})",
                     if c.second_look { "second look: " } else { "" },
                     c.round,
                     c.effect.name(),

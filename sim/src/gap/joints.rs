@@ -13,6 +13,7 @@ use crate::motor::model::{Discretisation, MotorParams};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// One joint's data split into training and held-out trials.
 #[derive(Clone, Debug)]
@@ -85,6 +86,11 @@ pub struct Candidate {
     pub after_motor: bool,
     /// Judged on a second look (`GapOptions::second_look_ratio`).
     pub second_look: bool,
+    /// A second look on the robot given up before its fit with the candidate ended: robot A's
+    /// held-out RMSE (deg) without it, already below the smallest gain a finding must make
+    /// (`GapOptions::min_gain`), so that no fit of the candidate could pass. The ratio and ΔBIC
+    /// are then the look's own, on the lag model.
+    pub hopeless_deg: Option<f64>,
 }
 
 /// Everything the workflow learnt about one joint.
@@ -221,8 +227,21 @@ fn joint_seed(seed: u64, j: Joint, k: u64) -> u64 {
         ^ k.wrapping_mul(0xBF58_476D_1CE4_E5B9)
 }
 
+/// Told, as each stage of a long analysis starts, what it is doing (one short line).
+pub type Progress<'a> = &'a (dyn Fn(&str) + Sync);
+
 /// Runs the workflow on `rec` with the model `model`.
 pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<Analysis> {
+    analyse_with_progress(rec, model, opts, &|_| {})
+}
+
+/// [`analyse`], telling `progress` each stage as it starts.
+pub fn analyse_with_progress(
+    rec: &Recording,
+    model: &ModelFile,
+    opts: &GapOptions,
+    progress: Progress,
+) -> Result<Analysis> {
     let disc = Discretisation::default();
     let dt = rec
         .trials
@@ -246,6 +265,10 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
         .build()
         .map_err(|e| SimError::InvalidInput(format!("thread pool: {e}")))?;
     let seed = opts.seed;
+    progress(&format!(
+        "calibrating dead time, T, D and V_max on {} joints",
+        data.len()
+    ));
     // 2. calibration: first each joint with its own dead time, the robot's is their median
     let (robot_delay, calibrated): (f64, Vec<JointModel>) = pool.install(|| {
         let robot_delay = {
@@ -293,6 +316,7 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
     // the model's multibody term, calibrated like T and D (not a finding)
     let raw = data.clone();
     let (mut data, calibrated, mut multibody) = if opts.multibody {
+        progress("replaying the commands on the simulated robot (the multibody term)");
         let (d, r, c) = pool.install(|| {
             let (d, r) = super::multibody::apply(
                 rec,
@@ -347,6 +371,7 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
         (None, c)
     };
     // 3–4. per joint: features and the search
+    progress("searching the catalogue joint by joint");
     let results: Vec<JointResult> = pool.install(|| {
         data.par_iter()
             .zip(input.par_iter().zip(calibrated.par_iter()))
@@ -394,6 +419,7 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
         let mut a: Option<(Vec<JointData>, TermReport, Vec<Vec<Effect>>)> = None;
         let mut on_a: Vec<Option<JointResult>> = vec![None; results.len()];
         if results.iter().any(|r| !r.steps.is_empty()) {
+            progress("replaying the robot with the effects found");
             let (d, rep) =
                 pool.install(|| term_with(rec, model, &raw, &results, false, opts, &fixed))?;
             for &i in looks.iter().chain(&alts) {
@@ -430,6 +456,10 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
             // each other: replay again while the refit moves the parameter by more than 5 %
             let mut pass = 0;
             let (d, rep) = loop {
+                progress(&format!(
+                    "second looks: replaying a robot with the candidates (pass {})",
+                    pass + 1
+                ));
                 let (d, rep) =
                     pool.install(|| term_with(rec, model, &raw, &trial, true, opts, &fixed))?;
                 pass += 1;
@@ -540,6 +570,11 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                     // judged on the simulated robot, the joint's servo fitted to the readings
                     // with and without the candidate (`replayfit`)
                     let j = results[i].joint;
+                    progress(&format!(
+                        "judging {} on {} on the robot: its servo fitted with and without it",
+                        eff.name(),
+                        j.name()
+                    ));
                     let (with_a, _) = robot_with(model, &results, false);
                     let mut with_b = with_a.clone();
                     let mut only = EffectSet::default();
@@ -573,12 +608,22 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                         .get(j.name())
                         .map_or((1.0, 1.0), |m| (m.kp_scale, m.kd_scale));
                     let test_ids: BTreeSet<u64> = raw[i].test.iter().map(|s| s.trial).collect();
+                    // B is given up as soon as A shows that no candidate could gain enough
+                    let stop = AtomicBool::new(false);
                     let (fa, fb) = pool.install(|| {
                         rayon::join(
                             || {
-                                super::replayfit::fit_on_robot(
-                                    &cfg_a, &base_cfg, rec, j, &test_ids, start, None,
+                                let fa = super::replayfit::fit_on_robot(
+                                    &cfg_a, &base_cfg, rec, j, &test_ids, start, None, None,
                                 )
+                                .map(|f| f.expect("a fit without a stop flag ends"));
+                                if fa
+                                    .as_ref()
+                                    .is_ok_and(|f| rmse_deg(f.test.0, f.test.1) < opts.min_gain)
+                                {
+                                    stop.store(true, Ordering::Relaxed);
+                                }
+                                fa
                             },
                             || {
                                 super::replayfit::fit_on_robot(
@@ -589,20 +634,48 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                                     &test_ids,
                                     start,
                                     Some((eff, p_look)),
+                                    Some(&stop),
                                 )
                             },
                         )
                     });
-                    let (fa, fb) = (fa?, fb?);
+                    let fa = fa?;
+                    let ra = rmse_deg(fa.test.0, fa.test.1);
+                    if ra < opts.min_gain {
+                        // robot A already follows the held-out readings closer than any finding
+                        // must improve them: B cannot pass, and was given up
+                        let r = &mut results[i];
+                        r.candidates.push(Candidate {
+                            round: r.steps.len(),
+                            effect: eff,
+                            params: eff.params_of(&look.model),
+                            delta_bic: look.delta_bic,
+                            heldout_ratio: (look.heldout_sse_after
+                                / look.heldout_sse_before.max(1e-300))
+                            .sqrt(),
+                            passed: false,
+                            after_motor: eff == Effect::Backlash
+                                && look
+                                    .model
+                                    .effects
+                                    .backlash
+                                    .as_ref()
+                                    .is_some_and(|b| b.after_motor),
+                            second_look: true,
+                            hopeless_deg: Some(ra),
+                        });
+                        r.second_look = None;
+                        continue;
+                    }
+                    let Some(fb) = fb? else {
+                        unreachable!("B is stopped only when A leaves nothing to gain")
+                    };
                     let r = &mut results[i];
                     let k_extra = eff.extra_params() as f64;
                     let dbic = r.n_eff * (fb.train.0.max(1e-300) / fa.train.0.max(1e-300)).ln()
                         + k_extra * r.n_eff.ln();
                     let ratio = (fb.test.0 / fa.test.0.max(1e-300)).sqrt();
-                    let (ra, rb) = (
-                        rmse_deg(fa.test.0, fa.test.1),
-                        rmse_deg(fb.test.0, fb.test.1),
-                    );
+                    let rb = rmse_deg(fb.test.0, fb.test.1);
                     let mut m1 = look.model.clone();
                     super::replayfit::set_param(&mut m1.effects, eff, fb.param.unwrap_or(p_look));
                     let params = eff.params_of(&m1);
@@ -620,6 +693,7 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                         after_motor: eff == Effect::Backlash
                             && m1.effects.backlash.as_ref().is_some_and(|b| b.after_motor),
                         second_look: true,
+                        hopeless_deg: None,
                     });
                     r.second_look = None;
                     if passed {
@@ -721,6 +795,7 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
                     after_motor: look.effect == Effect::Backlash
                         && m1.effects.backlash.as_ref().is_some_and(|b| b.after_motor),
                     second_look: true,
+                    hopeless_deg: None,
                 });
                 r.second_look = None;
                 if passed {
@@ -747,7 +822,10 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
         let (d2, rep2) = match (a, b) {
             (_, Some((d, rep, k))) if k == want && fixed.is_empty() => (d, rep),
             (Some((d, rep, k)), _) if k == want && fixed.is_empty() => (d, rep),
-            _ => pool.install(|| term_with(rec, model, &raw, &results, false, opts, &fixed))?,
+            _ => {
+                progress("replaying the robot with the final effects");
+                pool.install(|| term_with(rec, model, &raw, &results, false, opts, &fixed))?
+            }
         };
         for i in 0..results.len() {
             if results[i].steps.is_empty() {
@@ -990,6 +1068,7 @@ fn search_joint(
             passed: c.accepted,
             after_motor: false,
             second_look: false,
+            hopeless_deg: None,
         });
         if c.accepted {
             steps.push(Step {
@@ -1088,6 +1167,7 @@ fn search_joint(
                 after_motor: eff == Effect::Backlash
                     && m1.effects.backlash.as_ref().is_some_and(|b| b.after_motor),
                 second_look: false,
+                hopeless_deg: None,
             });
             // a candidate the training data support, which the held-out trials support only in
             // part, is looked at again with the multibody term of a robot that has it
@@ -1464,5 +1544,39 @@ fn assemble(
         joints: results,
         data,
         stages,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gap::independent::{independent_case, record_independent};
+    use std::sync::Mutex;
+
+    #[test]
+    fn an_analysis_tells_its_progress_each_stage_in_order() {
+        // effect-free data from the independent generator (no physics engine), the lag model
+        // only: calibration, then the search, and no replay stage without the multibody term
+        let case = independent_case(3, 0, Effect::Delay);
+        let rec = record_independent(&case);
+        let opts = GapOptions {
+            multibody: false,
+            ..Default::default()
+        };
+        let stages = Mutex::new(Vec::<String>::new());
+        let a = analyse_with_progress(&rec, &ModelFile::default_model(), &opts, &|s| {
+            stages.lock().unwrap().push(s.to_string())
+        })
+        .unwrap();
+        let stages = stages.into_inner().unwrap();
+        assert_eq!(stages.len(), 2, "{stages:?}");
+        assert!(
+            stages[0].starts_with("calibrating") && stages[0].contains(&a.joints.len().to_string()),
+            "{stages:?}"
+        );
+        assert!(
+            stages[1].starts_with("searching the catalogue"),
+            "{stages:?}"
+        );
     }
 }

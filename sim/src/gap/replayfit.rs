@@ -23,6 +23,7 @@ use crate::error::Result;
 use crate::joints::Joint;
 use crate::motor::data::Recording;
 use std::collections::BTreeSet;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Most replays of one fit.
 const MAX_REPLAYS: usize = 48;
@@ -121,7 +122,10 @@ fn sse_of(
 /// Fits `joint`'s servo gains on `robot` (and, with `candidate`, the parameter of that effect,
 /// which `robot` must have switched on for the joint) to the readings of the training trials of
 /// `rec` (those not in `test_ids`), starting from `start` gains (multiples of `base`'s) and the
-/// candidate's start value. Runs its replays on the caller's rayon pool, two at a time.
+/// candidate's start value. Runs its replays on the caller's rayon pool, two at a time. Gives up
+/// (None) once `stop` is set, which it checks before each pair of replays; without a `stop` it
+/// always returns a fit.
+#[allow(clippy::too_many_arguments)]
 pub fn fit_on_robot(
     robot: &WorldConfig,
     base: &WorldConfig,
@@ -130,7 +134,8 @@ pub fn fit_on_robot(
     test_ids: &BTreeSet<u64>,
     start: (f64, f64),
     candidate: Option<(Effect, f64)>,
-) -> Result<RobotFit> {
+    stop: Option<&AtomicBool>,
+) -> Result<Option<RobotFit>> {
     let train_rec = Recording {
         trials: rec
             .trials
@@ -180,6 +185,9 @@ pub fn fit_on_robot(
             if replays + 2 > MAX_REPLAYS {
                 break 'search;
             }
+            if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+                return Ok(None);
+            }
             let (mut up, mut down) = (x.clone(), x.clone());
             up[k] += step[k];
             down[k] -= step[k];
@@ -198,14 +206,14 @@ pub fn fit_on_robot(
         }
     }
     let (train, test) = sse_of(&cfg_at(&x), rec, joint, test_ids)?;
-    Ok(RobotFit {
+    Ok(Some(RobotFit {
         kp_scale: (x[0] + x[1]).exp(),
         kd_scale: (x[0] - x[1]).exp(),
         param: p0.zip(x.get(2)).map(|(p, f)| p * f),
         train,
         test,
         replays: replays + 1,
-    })
+    }))
 }
 
 #[cfg(test)]
@@ -234,7 +242,9 @@ mod tests {
         };
         let rec = record(&case).unwrap().as_written().unwrap();
         let test: BTreeSet<u64> = [2].into();
-        let f = fit_on_robot(&base, &base, &rec, j, &test, (1.0, 1.0), None).unwrap();
+        let f = fit_on_robot(&base, &base, &rec, j, &test, (1.0, 1.0), None, None)
+            .unwrap()
+            .unwrap();
         // the readings are the true angle to the encoder's 0.1° step, so the fit's floor is the
         // quantisation (0.029° RMS); the search stops at 1 % steps: 5 % on each gain
         assert!((f.kp_scale / 0.8 - 1.0).abs() < 0.05, "kp × {}", f.kp_scale);
