@@ -654,13 +654,7 @@ pub fn analyse_with_progress(
                                 / look.heldout_sse_before.max(1e-300))
                             .sqrt(),
                             passed: false,
-                            after_motor: eff == Effect::Backlash
-                                && look
-                                    .model
-                                    .effects
-                                    .backlash
-                                    .as_ref()
-                                    .is_some_and(|b| b.after_motor),
+                            after_motor: play_after_motor(eff, &look.model),
                             second_look: true,
                             hopeless_deg: Some(ra),
                         });
@@ -690,8 +684,7 @@ pub fn analyse_with_progress(
                         delta_bic: dbic,
                         heldout_ratio: ratio,
                         passed,
-                        after_motor: eff == Effect::Backlash
-                            && m1.effects.backlash.as_ref().is_some_and(|b| b.after_motor),
+                        after_motor: play_after_motor(eff, &m1),
                         second_look: true,
                         hopeless_deg: None,
                     });
@@ -792,8 +785,7 @@ pub fn analyse_with_progress(
                     delta_bic: dbic,
                     heldout_ratio: ratio,
                     passed,
-                    after_motor: look.effect == Effect::Backlash
-                        && m1.effects.backlash.as_ref().is_some_and(|b| b.after_motor),
+                    after_motor: play_after_motor(look.effect, &m1),
                     second_look: true,
                     hopeless_deg: None,
                 });
@@ -846,6 +838,11 @@ pub fn analyse_with_progress(
     }
     a.report.calibration.multibody = multibody;
     Ok(a)
+}
+
+/// Whether `eff` is play that `m` places after the motor (for the report).
+fn play_after_motor(eff: Effect, m: &JointModel) -> bool {
+    eff == Effect::Backlash && m.effects.backlash.as_ref().is_some_and(|b| b.after_motor)
 }
 
 /// The multibody term's servo matching per joint, as `multibody::apply` reports it.
@@ -1164,8 +1161,7 @@ fn search_joint(
                 delta_bic: dbic,
                 heldout_ratio: ratio,
                 passed,
-                after_motor: eff == Effect::Backlash
-                    && m1.effects.backlash.as_ref().is_some_and(|b| b.after_motor),
+                after_motor: play_after_motor(eff, &m1),
                 second_look: false,
                 hopeless_deg: None,
             });
