@@ -352,49 +352,56 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
     }
     findings_md(&mut md, &an.report);
     md.push_str(
-        "\n## Candidates tried (held-out RMSE ratio, training ΔBIC; ✓ = accepted test passed; fitted parameters)\n\n",
+        "\n## Candidates tried\n\nEach fit of a catalogue effect, by joint and round (r0 = first; \
+         \"second look\" = judged again with the multibody term of a robot that has it). A finding \
+         must depart from what calibration already expresses, lower the training BIC, shrink the \
+         held-out RMSE to the ratio given and gain at least the degrees given; the verdict lists \
+         the tests a candidate failed.\n\n\
+         | joint | look | effect | fitted parameters | held-out ratio | training ΔBIC | held-out gain (°) | verdict |\n\
+         |---|---|---|---|---|---|---|---|\n",
     );
     for j in &an.joints {
-        let line: Vec<String> = j
-            .candidates
-            .iter()
-            .map(|c| {
-                let hopeless = c.hopeless_deg.map_or(String::new(), |ra| {
-                    format!(
-                        ", given up: without it the robot is {ra:.3}° off the held-out readings, less than a finding must gain"
-                    )
-                });
-                format!(
-                    "{}r{} {}{} {:.2}/{:.0}{} ({}{hopeless})",
-                    if c.second_look { "second look: " } else { "" },
-                    c.round,
-                    c.effect.name(),
-                    match (c.effect.name(), c.after_motor) {
-                        ("backlash", true) => " (after the motor)",
-                        ("backlash", false) => " (before the servo)",
-                        _ => "",
-                    },
-                    c.heldout_ratio,
-                    c.delta_bic,
-                    if c.passed { " ✓" } else { "" },
-                    c.params
-                        .iter()
-                        .map(|(k, v)| format!("{k} {v:.4}"))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                )
-            })
-            .collect();
-        let _ = writeln!(
-            md,
-            "- {}: {}",
-            j.joint.name(),
-            if line.is_empty() {
-                "at the noise floor, not searched".to_string()
-            } else {
-                line.join("; ")
-            }
-        );
+        if j.candidates.is_empty() {
+            let _ = writeln!(
+                md,
+                "| {} | | | | | | | at the noise floor, not searched |",
+                j.joint.name()
+            );
+        }
+        for c in &j.candidates {
+            let _ = writeln!(
+                md,
+                "| {} | {}r{} | {}{} | {} | {:.2} | {:.0} | {} | {} |",
+                j.joint.name(),
+                if c.second_look { "second look, " } else { "" },
+                c.round,
+                c.effect.name(),
+                match (c.effect.name(), c.after_motor) {
+                    ("backlash", true) => " (after the motor)",
+                    ("backlash", false) => " (before the servo)",
+                    _ => "",
+                },
+                c.params
+                    .iter()
+                    .map(|(k, v)| format!("{k} {v:.4}"))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                c.heldout_ratio,
+                c.delta_bic,
+                if c.gain_deg.is_finite() {
+                    format!("{:+.3}", c.gain_deg)
+                } else {
+                    "—".to_string()
+                },
+                if c.passed && j.steps.iter().any(|s| s.effect == c.effect) {
+                    "✓ added".to_string()
+                } else if c.passed {
+                    "✓ passed; another effect that fits better was added".to_string()
+                } else {
+                    c.why_not.join("; ")
+                }
+            );
+        }
     }
     // plots: the joints with findings (all joints when there are none)
     let disc = Discretisation::default();

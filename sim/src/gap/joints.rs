@@ -80,8 +80,12 @@ pub struct Candidate {
     pub delta_bic: f64,
     /// Held-out RMSE after / before.
     pub heldout_ratio: f64,
-    /// Whether it passed both tests.
+    /// Whether it passed every test (`why_not` is empty).
     pub passed: bool,
+    /// Held-out RMSE without it minus with it, deg.
+    pub gain_deg: f64,
+    /// The tests it failed, each in words with its figure and threshold.
+    pub why_not: Vec<String>,
     /// For `backlash`: whether the fit placed the play after the motor.
     pub after_motor: bool,
     /// Judged on a second look (`GapOptions::second_look_ratio`).
@@ -654,6 +658,12 @@ pub fn analyse_with_progress(
                                 / look.heldout_sse_before.max(1e-300))
                             .sqrt(),
                             passed: false,
+                            gain_deg: f64::NAN,
+                            why_not: vec![format!(
+                                "given up: the robot without it is {ra:.3}° off the held-out \
+                                 readings, below the {}° gain",
+                                opts.min_gain
+                            )],
                             after_motor: play_after_motor(eff, &look.model),
                             second_look: true,
                             hopeless_deg: Some(ra),
@@ -673,10 +683,14 @@ pub fn analyse_with_progress(
                     let mut m1 = look.model.clone();
                     super::replayfit::set_param(&mut m1.effects, eff, fb.param.unwrap_or(p_look));
                     let params = eff.params_of(&m1);
-                    let passed = visible(eff, &params, opts)
-                        && dbic < -opts.bic_threshold
-                        && ratio <= opts.heldout_ratio
-                        && ra - rb >= opts.min_gain;
+                    let why = why_not(
+                        not_departing(eff, &params, None, opts),
+                        dbic,
+                        ratio,
+                        ra - rb,
+                        opts,
+                    );
+                    let passed = why.is_empty();
                     r.candidates.push(Candidate {
                         round: r.steps.len(),
                         effect: eff,
@@ -684,6 +698,8 @@ pub fn analyse_with_progress(
                         delta_bic: dbic,
                         heldout_ratio: ratio,
                         passed,
+                        gain_deg: ra - rb,
+                        why_not: why,
                         after_motor: play_after_motor(eff, &m1),
                         second_look: true,
                         hopeless_deg: None,
@@ -763,21 +779,15 @@ pub fn analyse_with_progress(
                 let ratio = (t1 / test0.max(1e-300)).sqrt();
                 let gain = rmse_deg(test0, n_test) - rmse_deg(t1, n_test);
                 let params = look.effect.params_of(&m1);
-                let departs = match look.effect {
-                    // a joint-specific dead time departs from the one the joint already has
-                    Effect::Delay if r.models[2].delay_s() > 0.0 => {
-                        (m1.delay_s() - r.models[2].delay_s()).abs() >= 0.004
-                    }
-                    Effect::VelocityLimit => {
-                        let (p, q) = (params[0].1, params[1].1);
-                        (p - q).abs() > 0.15 * p.max(q)
-                    }
-                    _ => visible(look.effect, &params, opts),
-                };
-                let passed = departs
-                    && dbic < -opts.bic_threshold
-                    && ratio <= opts.heldout_ratio
-                    && gain >= opts.min_gain;
+                let own = Some(r.models[2].delay_s()).filter(|&d| d > 0.0);
+                let why = why_not(
+                    not_departing(look.effect, &params, own, opts),
+                    dbic,
+                    ratio,
+                    gain,
+                    opts,
+                );
+                let passed = why.is_empty();
                 r.candidates.push(Candidate {
                     round: r.steps.len(),
                     effect: look.effect,
@@ -785,6 +795,8 @@ pub fn analyse_with_progress(
                     delta_bic: dbic,
                     heldout_ratio: ratio,
                     passed,
+                    gain_deg: gain,
+                    why_not: why,
                     after_motor: play_after_motor(look.effect, &m1),
                     second_look: true,
                     hopeless_deg: None,
@@ -896,6 +908,54 @@ fn visible(eff: Effect, params: &[(&'static str, f64)], opts: &GapOptions) -> bo
             .first()
             .is_some_and(|p| p.1.abs().to_degrees() >= opts.min_gain),
         _ => true,
+    }
+}
+
+/// The tests a candidate fails, in the report's words (empty: it is a finding). `departs` is
+/// `None` when the candidate is something the model can already express, with why.
+fn why_not(
+    departs: Option<&str>,
+    delta_bic: f64,
+    ratio: f64,
+    gain_deg: f64,
+    opts: &GapOptions,
+) -> Vec<String> {
+    let mut v = vec![];
+    if let Some(why) = departs {
+        v.push(why.to_string());
+    }
+    if delta_bic >= -opts.bic_threshold {
+        v.push(format!("ΔBIC not below −{}", opts.bic_threshold));
+    }
+    if ratio > opts.heldout_ratio {
+        v.push(format!("held-out ratio above {}", opts.heldout_ratio));
+    }
+    if gain_deg < opts.min_gain {
+        v.push(format!("gain below {}°", opts.min_gain));
+    }
+    v
+}
+
+/// Why a fitted effect does not depart from what calibration already expresses, if it does not.
+fn not_departing(
+    eff: Effect,
+    params: &[(&'static str, f64)],
+    own_delay: Option<f64>,
+    opts: &GapOptions,
+) -> Option<&'static str> {
+    match eff {
+        // a joint-specific dead time is a finding only when it departs from the robot's
+        Effect::Delay if own_delay.is_some_and(|d| (main_param(params, eff) - d).abs() < 0.004) => {
+            Some("within 4 ms of the joint's dead time")
+        }
+        // a limit the same both ways (within the 15 % that joins findings) is the joint's V_max,
+        // which calibration sets; only a one-sided limit is a finding
+        Effect::VelocityLimit => {
+            let (p, q) = (params[0].1, params[1].1);
+            ((p - q).abs() <= 0.15 * p.max(q)).then_some("the same both ways (V_max, calibrated)")
+        }
+        Effect::Delay => None,
+        _ => (!visible(eff, params, opts)).then_some("parameter too small"),
     }
 }
 
@@ -1056,6 +1116,27 @@ fn search_joint(
     let mut candidates: Vec<Candidate> = vec![];
     let calibrated_rmse = pair(m_cal, disc, d);
     if let Some(c) = common {
+        let before = rmse_deg(c.test_before, c.test.1);
+        let after = rmse_deg(c.test.0, c.test.1);
+        let why = if c.accepted {
+            vec![]
+        } else {
+            let mut w = vec![];
+            if c.train.0 >= c.train_before {
+                w.push("no better in training".to_string());
+            }
+            if before < opts.floor {
+                w.push("at the noise floor".to_string());
+            }
+            w.extend(why_not(
+                None,
+                c.delta_bic,
+                after / before.max(1e-300),
+                before - after,
+                opts,
+            ));
+            w
+        };
         candidates.push(Candidate {
             round: 0,
             effect: Effect::Delay,
@@ -1063,6 +1144,8 @@ fn search_joint(
             delta_bic: c.delta_bic,
             heldout_ratio: (c.test.0 / c.test_before.max(1e-300)).sqrt(),
             passed: c.accepted,
+            gain_deg: before - after,
+            why_not: why,
             after_motor: false,
             second_look: false,
             hopeless_deg: None,
@@ -1139,21 +1222,12 @@ fn search_joint(
             let k_extra = eff.extra_params() as f64;
             let dbic = n_eff * (s1.max(1e-300) / cur_train.max(1e-300)).ln() + k_extra * n_eff.ln();
             let ratio = (t1 / cur_test.max(1e-300)).sqrt();
-            let departs = match eff {
-                Effect::Delay if has_delay => (m1.delay_s() - current.delay_s()).abs() >= 0.004,
-                // a limit the same both ways (within the 15 % that joins findings) is the
-                // joint's V_max, which calibration sets; only a one-sided limit is a finding
-                Effect::VelocityLimit => {
-                    let (p, q) = (params[0].1, params[1].1);
-                    (p - q).abs() > 0.15 * p.max(q)
-                }
-                _ => visible(eff, &params, opts),
-            };
             let gain_deg = rmse_deg(cur_test, n_test) - rmse_deg(t1, n_test);
-            let passed = departs
-                && dbic < -opts.bic_threshold
-                && ratio <= opts.heldout_ratio
-                && gain_deg >= opts.min_gain;
+            let own = has_delay.then(|| current.delay_s());
+            let reason = not_departing(eff, &params, own, opts);
+            let departs = reason.is_none();
+            let why = why_not(reason, dbic, ratio, gain_deg, opts);
+            let passed = why.is_empty();
             candidates.push(Candidate {
                 round,
                 effect: eff,
@@ -1161,6 +1235,8 @@ fn search_joint(
                 delta_bic: dbic,
                 heldout_ratio: ratio,
                 passed,
+                gain_deg,
+                why_not: why,
                 after_motor: play_after_motor(eff, &m1),
                 second_look: false,
                 hopeless_deg: None,
@@ -1391,7 +1467,7 @@ fn assemble(
             )
         } else {
             format!(
-            "{}: {}; fitted {}{} cuts its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}",
+            "{}: {}; fitted {}{} cuts its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}{}",
             results[j0].joint.name(),
             results[j0].features_before.summary(),
             st.params
@@ -1434,6 +1510,13 @@ fn assemble(
                 format!("; the same on {} more joint(s)", g.members.len() - 1)
             } else {
                 String::new()
+            },
+            if g.effect == Effect::SensorOffset {
+                // commands and readings alone cannot place a constant offset in the sensor
+                "; a load that holds the joint off its command by a constant amount (a link's \
+                 weight over a small range of angles) reads the same in these data"
+            } else {
+                ""
             }
             )
         };
@@ -1548,6 +1631,40 @@ mod tests {
     use super::*;
     use crate::gap::independent::{independent_case, record_independent};
     use std::sync::Mutex;
+
+    #[test]
+    fn a_candidate_is_told_each_test_it_failed_and_passes_only_when_none_failed() {
+        let o = GapOptions::default();
+        // clears every threshold: a finding
+        assert!(why_not(None, -50.0, 0.3, 0.2, &o).is_empty());
+        // the set-21 shape: strong in training and held out, too small a gain
+        let w = why_not(None, -315.0, 0.59, 0.042, &o);
+        assert_eq!(w.len(), 1, "{w:?}");
+        assert!(w[0].contains("gain") && w[0].contains("0.08"), "{w:?}");
+        // each threshold just missed, and one that does not depart
+        let w = why_not(
+            Some("parameter too small"),
+            -o.bic_threshold,
+            0.71,
+            0.079,
+            &o,
+        );
+        assert_eq!(w.len(), 4, "{w:?}");
+        assert_eq!(w[0], "parameter too small");
+        // a limit equal both ways is V_max; a one-sided one departs
+        let same = [("v_pos_rad_s", 5.0), ("v_neg_rad_s", 5.5)];
+        let one = [("v_pos_rad_s", 1.5), ("v_neg_rad_s", 5.5)];
+        assert!(not_departing(Effect::VelocityLimit, &same, None, &o).is_some());
+        assert!(not_departing(Effect::VelocityLimit, &one, None, &o).is_none());
+        // a dead time is a finding only 4 ms or more from the joint's own
+        let d = [("delay_s", 0.033)];
+        assert!(not_departing(Effect::Delay, &d, Some(0.030), &o).is_some());
+        assert!(not_departing(Effect::Delay, &d, Some(0.025), &o).is_none());
+        assert!(not_departing(Effect::Delay, &d, None, &o).is_none());
+        // an offset smaller than the smallest gain cannot be one
+        let tiny = [("offset_rad", 0.0004)];
+        assert!(not_departing(Effect::SensorOffset, &tiny, None, &o).is_some());
+    }
 
     #[test]
     fn an_analysis_tells_its_progress_each_stage_in_order() {
