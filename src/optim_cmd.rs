@@ -355,7 +355,7 @@ pub fn bbob_run(o: BbobRun) -> Result<serde_json::Value> {
                         Some(path),
                     )?
                 }
-                other => bail!("--optimizer must be cmaes, cmaes-cholesky or pibb, got `{other}`"),
+                other => bail!("--optimizer must be cmaes or pibb, got `{other}`"),
             }
         }
         (other, _) => bail!("--optimizer must be cmaes or pibb, got `{other}`"),

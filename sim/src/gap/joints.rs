@@ -924,13 +924,14 @@ fn why_not(
     if let Some(why) = departs {
         v.push(why.to_string());
     }
-    if delta_bic >= -opts.bic_threshold {
+    // written so that a NaN fails each test
+    if delta_bic.is_nan() || delta_bic >= -opts.bic_threshold {
         v.push(format!("ΔBIC not below −{}", opts.bic_threshold));
     }
-    if ratio > opts.heldout_ratio {
+    if ratio.is_nan() || ratio > opts.heldout_ratio {
         v.push(format!("held-out ratio above {}", opts.heldout_ratio));
     }
-    if gain_deg < opts.min_gain {
+    if gain_deg.is_nan() || gain_deg < opts.min_gain {
         v.push(format!("gain below {}°", opts.min_gain));
     }
     v
@@ -1661,6 +1662,8 @@ mod tests {
         assert!(not_departing(Effect::Delay, &d, Some(0.030), &o).is_some());
         assert!(not_departing(Effect::Delay, &d, Some(0.025), &o).is_none());
         assert!(not_departing(Effect::Delay, &d, None, &o).is_none());
+        // a NaN from a failed fit fails every test it reaches
+        assert_eq!(why_not(None, f64::NAN, f64::NAN, f64::NAN, &o).len(), 3);
         // an offset smaller than the smallest gain cannot be one
         let tiny = [("offset_rad", 0.0004)];
         assert!(not_departing(Effect::SensorOffset, &tiny, None, &o).is_some());
