@@ -33,67 +33,46 @@ pub trait AskTell: Serialize + DeserializeOwned + Send {
     fn stop_reason(&self) -> Option<String>;
 }
 
-impl AskTell for CmaEs {
-    fn name(&self) -> &'static str {
-        "cmaes"
-    }
-    fn ask(&mut self) -> Vec<Vec<f64>> {
-        CmaEs::ask(self)
-    }
-    fn tell(&mut self, values: &[f64]) -> Result<()> {
-        CmaEs::tell(self, values)
-    }
-    fn best(&self) -> (Vec<f64>, f64) {
-        let (x, f) = CmaEs::best(self);
-        (x.to_vec(), f)
-    }
-    fn mean(&self) -> Vec<f64> {
-        CmaEs::mean(self)
-    }
-    fn sigma(&self) -> f64 {
-        CmaEs::sigma(self)
-    }
-    fn generation(&self) -> usize {
-        CmaEs::generation(self)
-    }
-    fn evaluations(&self) -> usize {
-        CmaEs::evaluations(self)
-    }
-    fn stop_reason(&self) -> Option<String> {
-        self.stop().map(|s| s.to_string())
-    }
+/// `AskTell` for an optimiser whose inherent methods already have the trait's names.
+macro_rules! ask_tell_by_inherent_methods {
+    ($t:ty, $name:literal, $stop:expr) => {
+        impl AskTell for $t {
+            fn name(&self) -> &'static str {
+                $name
+            }
+            fn ask(&mut self) -> Vec<Vec<f64>> {
+                <$t>::ask(self)
+            }
+            fn tell(&mut self, values: &[f64]) -> Result<()> {
+                <$t>::tell(self, values)
+            }
+            fn best(&self) -> (Vec<f64>, f64) {
+                let (x, f) = <$t>::best(self);
+                (x.to_vec(), f)
+            }
+            fn mean(&self) -> Vec<f64> {
+                <$t>::mean(self)
+            }
+            fn sigma(&self) -> f64 {
+                <$t>::sigma(self)
+            }
+            fn generation(&self) -> usize {
+                <$t>::generation(self)
+            }
+            fn evaluations(&self) -> usize {
+                <$t>::evaluations(self)
+            }
+            fn stop_reason(&self) -> Option<String> {
+                let stop: fn(&$t) -> Option<String> = $stop;
+                stop(self)
+            }
+        }
+    };
 }
 
-impl AskTell for Pibb {
-    fn name(&self) -> &'static str {
-        "pibb"
-    }
-    fn ask(&mut self) -> Vec<Vec<f64>> {
-        Pibb::ask(self)
-    }
-    fn tell(&mut self, values: &[f64]) -> Result<()> {
-        Pibb::tell(self, values)
-    }
-    fn best(&self) -> (Vec<f64>, f64) {
-        let (x, f) = Pibb::best(self);
-        (x.to_vec(), f)
-    }
-    fn mean(&self) -> Vec<f64> {
-        Pibb::mean(self)
-    }
-    fn sigma(&self) -> f64 {
-        Pibb::sigma(self)
-    }
-    fn generation(&self) -> usize {
-        Pibb::generation(self)
-    }
-    fn evaluations(&self) -> usize {
-        Pibb::evaluations(self)
-    }
-    fn stop_reason(&self) -> Option<String> {
-        None
-    }
-}
+ask_tell_by_inherent_methods!(CmaEs, "cmaes", |es| es.stop().map(|s| s.to_string()));
+// PI^BB has no stopping rule of its own: the runner's limits end it
+ask_tell_by_inherent_methods!(Pibb, "pibb", |_| None);
 
 /// One line of the run log.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
