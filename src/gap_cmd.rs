@@ -353,6 +353,7 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
     findings_md(&mut md, &an.report);
     md.push_str(
         "\n## Candidates tried\n\nEach fit of a catalogue effect, by joint and round (r0 = first; \
+         \"robot-wide\" = the one dead time tried on every joint of a model that has none; \
          \"second look\" = judged again with the multibody term of a robot that has it). A finding \
          must depart from what calibration already expresses, lower the training BIC, shrink the \
          held-out RMSE to the ratio given and gain at least the degrees given; the verdict lists \
@@ -364,17 +365,22 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
         if j.candidates.is_empty() {
             let _ = writeln!(
                 md,
-                "| {} | | | | | | | at the noise floor, not searched |",
+                "| {} | — | — | — | — | — | — | at the noise floor, not searched |",
                 j.joint.name()
             );
         }
         for c in &j.candidates {
             let _ = writeln!(
                 md,
-                "| {} | {}r{} | {}{} | {} | {:.2} | {:.0} | {} | {} |",
+                "| {} | {} | {}{} | {} | {:.2} | {:.0} | {} | {} |",
                 j.joint.name(),
-                if c.second_look { "second look, " } else { "" },
-                c.round,
+                if c.robot_wide {
+                    "robot-wide".to_string()
+                } else if c.second_look {
+                    format!("second look, r{}", c.round)
+                } else {
+                    format!("r{}", c.round)
+                },
                 c.effect.name(),
                 match (c.effect.name(), c.after_motor) {
                     ("backlash", true) => " (after the motor)",

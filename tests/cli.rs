@@ -286,7 +286,8 @@ fn stats_royston_prints_h_e_p_and_normal_for_a_csv_and_names_a_bad_cell() {
 }
 
 #[test]
-fn gap_demo_writes_report_json_in_the_documented_shape_and_a_loadable_model() {
+fn gap_demo_writes_report_json_in_the_documented_shape_a_loadable_model_and_each_candidates_verdict(
+) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("gap");
     let o = nao_kick()
@@ -342,6 +343,50 @@ fn gap_demo_writes_report_json_in_the_documented_shape_and_a_loadable_model() {
     ] {
         assert!(out.join(file).exists(), "{file}");
     }
+    // report.md tables every candidate with a verdict: added, passed, or the tests it failed
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let table = md
+        .split("## Candidates tried")
+        .nth(1)
+        .and_then(|t| t.split("\n## ").next())
+        .expect("a candidates section");
+    let rows: Vec<Vec<&str>> = table
+        .lines()
+        .filter(|l| l.starts_with("| ") && !l.starts_with("| joint"))
+        .map(|l| l.trim_matches('|').split(" | ").map(str::trim).collect())
+        .collect();
+    assert!(rows.len() >= 6, "{table}");
+    let tests = [
+        "ΔBIC not below",
+        "held-out ratio above",
+        "gain below",
+        "parameter too small",
+        "the same both ways",
+        "within 4 ms of",
+        "given up:",
+        "no better in training",
+        "at the noise floor",
+    ];
+    for r in &rows {
+        assert_eq!(r.len(), 8, "{r:?}");
+        let verdict = r[7];
+        assert!(
+            verdict.starts_with('✓')
+                || verdict
+                    .split("; ")
+                    .all(|v| tests.iter().any(|t| v.starts_with(t))),
+            "{r:?}"
+        );
+    }
+    // the robot-wide dead time is the one added on each of the demo's six joints
+    let added: Vec<&Vec<&str>> = rows.iter().filter(|r| r[7] == "✓ added").collect();
+    assert_eq!(added.len(), 6, "{table}");
+    assert!(
+        added
+            .iter()
+            .all(|r| r[1] == "robot-wide" && r[2] == "delay"),
+        "{added:?}"
+    );
     // the written model runs in the simulator unchanged, and the gap workflow reads its own data
     let st = nao_kick()
         .arg("--model")

@@ -90,6 +90,8 @@ pub struct Candidate {
     pub after_motor: bool,
     /// Judged on a second look (`GapOptions::second_look_ratio`).
     pub second_look: bool,
+    /// The robot-wide dead time, tried on every joint when the model has none.
+    pub robot_wide: bool,
     /// A second look on the robot given up before its fit with the candidate ended: robot A's
     /// held-out RMSE (deg) without it, already below the smallest gain a finding must make
     /// (`GapOptions::min_gain`), so that no fit of the candidate could pass. The ratio and ΔBIC
@@ -666,6 +668,7 @@ pub fn analyse_with_progress(
                             )],
                             after_motor: play_after_motor(eff, &look.model),
                             second_look: true,
+                            robot_wide: false,
                             hopeless_deg: Some(ra),
                         });
                         r.second_look = None;
@@ -702,6 +705,7 @@ pub fn analyse_with_progress(
                         why_not: why,
                         after_motor: play_after_motor(eff, &m1),
                         second_look: true,
+                        robot_wide: false,
                         hopeless_deg: None,
                     });
                     r.second_look = None;
@@ -799,6 +803,7 @@ pub fn analyse_with_progress(
                     why_not: why,
                     after_motor: play_after_motor(look.effect, &m1),
                     second_look: true,
+                    robot_wide: false,
                     hopeless_deg: None,
                 });
                 r.second_look = None;
@@ -1149,6 +1154,7 @@ fn search_joint(
             why_not: why,
             after_motor: false,
             second_look: false,
+            robot_wide: true,
             hopeless_deg: None,
         });
         if c.accepted {
@@ -1240,6 +1246,7 @@ fn search_joint(
                 why_not: why,
                 after_motor: play_after_motor(eff, &m1),
                 second_look: false,
+                robot_wide: false,
                 hopeless_deg: None,
             });
             // a candidate the training data support, which the held-out trials support only in
