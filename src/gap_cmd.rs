@@ -399,7 +399,11 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
                 } else {
                     "—".to_string()
                 },
-                if c.passed && j.steps.iter().any(|s| s.effect == c.effect) {
+                if c.passed
+                    && j.steps
+                        .iter()
+                        .any(|s| s.effect == c.effect && s.common == c.robot_wide)
+                {
                     "✓ added".to_string()
                 } else if c.passed {
                     "✓ passed; another effect that fits better was added".to_string()

@@ -286,8 +286,7 @@ fn stats_royston_prints_h_e_p_and_normal_for_a_csv_and_names_a_bad_cell() {
 }
 
 #[test]
-fn gap_demo_writes_report_json_in_the_documented_shape_a_loadable_model_and_each_candidates_verdict(
-) {
+fn gap_demo_writes_report_json_a_loadable_model_and_every_candidates_verdict() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("gap");
     let o = nao_kick()

@@ -84,7 +84,9 @@ pub struct Candidate {
     pub passed: bool,
     /// Held-out RMSE without it minus with it, deg.
     pub gain_deg: f64,
-    /// The tests it failed, each in words with its figure and threshold.
+    /// The tests it failed, in words (a second look on the robot given up before its fit with
+    /// the candidate ended says so, with robot A's held-out error; its ratio and ΔBIC are then the
+    /// look's own, on the lag model).
     pub why_not: Vec<String>,
     /// For `backlash`: whether the fit placed the play after the motor.
     pub after_motor: bool,
@@ -92,11 +94,6 @@ pub struct Candidate {
     pub second_look: bool,
     /// The robot-wide dead time, tried on every joint when the model has none.
     pub robot_wide: bool,
-    /// A second look on the robot given up before its fit with the candidate ended: robot A's
-    /// held-out RMSE (deg) without it, already below the smallest gain a finding must make
-    /// (`GapOptions::min_gain`), so that no fit of the candidate could pass. The ratio and ΔBIC
-    /// are then the look's own, on the lag model.
-    pub hopeless_deg: Option<f64>,
 }
 
 /// Everything the workflow learnt about one joint.
@@ -669,7 +666,6 @@ pub fn analyse_with_progress(
                             after_motor: play_after_motor(eff, &look.model),
                             second_look: true,
                             robot_wide: false,
-                            hopeless_deg: Some(ra),
                         });
                         r.second_look = None;
                         continue;
@@ -706,7 +702,6 @@ pub fn analyse_with_progress(
                         after_motor: play_after_motor(eff, &m1),
                         second_look: true,
                         robot_wide: false,
-                        hopeless_deg: None,
                     });
                     r.second_look = None;
                     if passed {
@@ -804,7 +799,6 @@ pub fn analyse_with_progress(
                     after_motor: play_after_motor(look.effect, &m1),
                     second_look: true,
                     robot_wide: false,
-                    hopeless_deg: None,
                 });
                 r.second_look = None;
                 if passed {
@@ -1155,7 +1149,6 @@ fn search_joint(
             after_motor: false,
             second_look: false,
             robot_wide: true,
-            hopeless_deg: None,
         });
         if c.accepted {
             steps.push(Step {
@@ -1247,7 +1240,6 @@ fn search_joint(
                 after_motor: play_after_motor(eff, &m1),
                 second_look: false,
                 robot_wide: false,
-                hopeless_deg: None,
             });
             // a candidate the training data support, which the held-out trials support only in
             // part, is looked at again with the multibody term of a robot that has it
