@@ -539,3 +539,100 @@ fn under_load_a_joint_held_by_dry_friction_stays_where_it_stopped() {
         "the command moved it from {rested} to {after_cmd}"
     );
 }
+
+/// The whole-body ZMP from every link's momentum (linear and angular), on the plane at height
+/// `ground_z`, world frame; `dt` is the time between the two snapshots.
+fn momentum_zmp(
+    before: &[nao_kick_sim::world::LinkMomentum],
+    after: &[nao_kick_sim::world::LinkMomentum],
+    dt: f64,
+    gravity: f64,
+    ground_z: f64,
+) -> (f64, f64) {
+    let (mut fz, mut mx, mut my) = (0.0, 0.0, 0.0);
+    for (a, b) in after.iter().zip(before) {
+        let f = a.mass_kg * ((a.velocity - b.velocity) / dt + Vector3::new(0.0, 0.0, gravity));
+        let l_dot = (a.angular_momentum - b.angular_momentum) / dt;
+        fz += f.z;
+        mx += a.com.x * f.z - (a.com.z - ground_z) * f.x - l_dot.y;
+        my += a.com.y * f.z - (a.com.z - ground_z) * f.y + l_dot.x;
+    }
+    (mx / fz, my / fz)
+}
+
+#[test]
+fn link_momenta_of_a_squatting_robot_sum_to_its_com_motion_and_balance_at_the_soles_pressure_centre(
+) {
+    let cfg = WorldConfig::embedded();
+    let mut w = World::new(&cfg).unwrap();
+    let stand = *w.stand_pose();
+    for _ in 0..50 {
+        w.control_step(&stand).unwrap();
+    }
+    let mass = w.robot_mass();
+    let dt = cfg.physics.control_dt_s;
+    let g = cfg.physics.gravity_m_s2;
+    let mut links = vec![w.link_momenta()];
+    let mut coms = vec![w.com()];
+    let (mut sq_v, mut peak_v, mut sq_zmp, mut n) = (0.0f64, 0.0f64, 0.0, 0);
+    for k in 1..=200 {
+        // a 1 Hz squat: knees ±0.2 rad, hips and ankles half that the other way (torso upright)
+        let d = 0.1 * (2.0 * std::f64::consts::PI * k as f64 * dt).sin();
+        let mut q = stand;
+        for s in ["L", "R"] {
+            for (j, f) in [("KneePitch", 2.0), ("HipPitch", -1.0), ("AnklePitch", -1.0)] {
+                q[Joint::from_name(&format!("{s}{j}")).unwrap().index()] += f * d;
+            }
+        }
+        w.control_step(&q).unwrap();
+        links.push(w.link_momenta());
+        coms.push(w.com());
+        if k >= 2 {
+            // total linear momentum at the middle snapshot vs the central difference of the COM
+            let p: Vector3<f64> = links[k - 1].iter().map(|l| l.velocity * l.mass_kg).sum();
+            let v = (coms[k] - coms[k - 2]) / (2.0 * dt);
+            sq_v += (p / mass - v).norm_squared();
+            peak_v = peak_v.max(v.norm());
+        }
+        // the soles' centre of pressure (world frame) against the momentum balance
+        let poses = w.sole_poses();
+        let forces = w.sole_contact_forces();
+        let (mut f_sum, mut cop) = (0.0, Vector3::zeros());
+        for (pose, fs) in poses.iter().zip(&forces) {
+            for (p, f) in fs {
+                cop += (pose * Point3::from(*p)).coords * *f;
+                f_sum += f;
+            }
+        }
+        assert!(
+            f_sum > 0.5 * mass * g,
+            "the robot should stand on its soles"
+        );
+        cop /= f_sum;
+        let (zx, zy) = momentum_zmp(&links[k - 1], &links[k], dt, g, cop.z);
+        let e = ((zx - cop.x).powi(2) + (zy - cop.y).powi(2)).sqrt();
+        sq_zmp += e * e;
+        n += 1;
+    }
+    let rms_v = (sq_v / (n - 1) as f64).sqrt();
+    let rms_zmp = (sq_zmp / n as f64).sqrt();
+    assert!(
+        peak_v > 0.01,
+        "the squat should move the COM: peak {peak_v} m/s"
+    );
+    // Rapier corrects contact penetration by moving bodies without giving them the velocity
+    // (the soles standing still read ≈ 1 mm/s), so velocities and position differences part by
+    // ≈ 5 % of the peak speed here (10 % still fails a missing torso, half the mass)
+    assert!(
+        rms_v < 0.1 * peak_v,
+        "momentum/mass vs COM velocity: RMS {rms_v} m/s"
+    );
+    // contact forces are solved with a soft constraint and sampled at one 5 ms step per cycle,
+    // the accelerations are 10 ms differences: 3 mm RMS is ~3 % of the sole length (measured
+    // 0.44 mm; leaving one thigh out, 7 % of the mass, gives 4.2 mm). A squat turns the links
+    // little: this checks the linear momenta, not the links' own angular momentum
+    assert!(
+        rms_zmp < 3e-3,
+        "ZMP from momenta vs centre of pressure: RMS {rms_zmp} m"
+    );
+}

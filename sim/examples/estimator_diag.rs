@@ -2,7 +2,10 @@
 //! (measured angles or the shipped motor model, with the estimator options of
 //! `configs/world.toml [estimator]` and a load compliance) on seeded Bézier kicks, compared with
 //! the contact ZMP and the simulated COM at the instant of the readings, plus how far the COM moves
-//! when one true leg angle is replaced by the model's.
+//! when one true leg angle is replaced by the model's. For scale it also prints how far eq. (3)
+//! itself is from the contact ZMP when fed the true COM and its true acceleration, and a
+//! whole-body momentum ZMP (every link's linear and angular momentum), overall and by phase
+//! (before, around and after the strike).
 //!
 //! `cargo run --release -p nao-kick-sim --example estimator_diag -- [SENSOR_S] [left|right] [WORLD.toml] [TRIALS]`
 //!
@@ -13,6 +16,7 @@ use nao_kick_sim::kinematics::{Kinematics, Side};
 use nao_kick_sim::motion::bezier::BezierKick;
 use nao_kick_sim::motion::kick_engine::{KickEngine, KickSettings};
 use nao_kick_sim::motion::kick_run::ankle_to_sole;
+use nao_kick_sim::world::LinkMomentum;
 use nao_kick_sim::{Joint, JointArray, World, WorldConfig, NUM_JOINTS};
 
 struct Variant {
@@ -21,7 +25,9 @@ struct Variant {
     compliance: f64,
     tilt: f64,
     from_kinematics: bool,
-    kinematic_accel: bool,
+    /// 0: the IMU's torso acceleration, 1: the estimated COM's second difference, 2: the IMU's
+    /// plus the COM's relative to the torso
+    accel: u8,
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -58,7 +64,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         (-0.1, true),
     ] {
         for (model, compliance) in [(false, 0.0), (true, 0.0), (true, 1.0 / 80.0)] {
-            for kinematic_accel in [false, true] {
+            for accel in [0u8, 1, 2] {
                 let who = if !model {
                     "measured"
                 } else if compliance > 0.0 {
@@ -68,14 +74,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 };
                 variants.push(Variant {
                     name: format!(
-                        "{who:17} P {tilt:+.2} γ-FK {} c̈-FK {}",
-                        from_kinematics as u8, kinematic_accel as u8
+                        "{who:17} P {tilt:+.2} γ-FK {} c̈ {}",
+                        from_kinematics as u8,
+                        ["IMU", "FK", "IMU+rel"][accel as usize]
                     ),
                     model,
                     compliance,
                     tilt,
                     from_kinematics,
-                    kinematic_accel,
+                    accel,
                 });
             }
         }
@@ -84,8 +91,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut sq_angle = [0.0f64; NUM_JOINTS];
     let mut sq_share = [0.0f64; NUM_JOINTS];
     let mut n = 0usize;
+    let (mut sq_cart, mut n_cart) = (0.0f64, 0usize);
+    let (mut sq_full, mut sq_full_cart) = (0.0f64, 0.0f64);
+    let mut bins = [(0.0f64, 0.0f64, 0.0f64, 0usize, 0.0f64); 3];
     for trial in 0..trials {
         world.reset(trial);
+        let ball = world.ball_start_for(kick);
+        world.set_ball(ball, nalgebra::Vector3::zeros(), false)?;
         let stand = *world.stand_pose();
         let q0 = world.sensors().joint_angles;
         let mut ests: Vec<ZmpEstimator> = variants
@@ -99,7 +111,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         tilt_gain_m_per_rad: [v.tilt, -v.tilt],
                         use_motor_model: v.model,
                         expected_from_kinematics: v.from_kinematics,
-                        com_accel_from_kinematics: v.kinematic_accel,
+                        com_accel_from_kinematics: v.accel == 1,
+                        com_accel_imu_plus_relative: v.accel == 2,
                         ..Default::default()
                     },
                     if v.model { m } else { Default::default() },
@@ -109,7 +122,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .collect();
         let plain = variants
             .iter()
-            .position(|v| v.model && v.compliance == 0.0 && v.tilt == 0.0 && !v.kinematic_accel)
+            .position(|v| v.model && v.compliance == 0.0 && v.tilt == 0.0 && v.accel == 0)
             .unwrap();
         let mut engine = KickEngine::new(&kin, &bez, kick, &stand, &q0, KickSettings::default())?;
         let support = engine.support();
@@ -120,7 +133,42 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             to_sole(c.xy().coords)
         };
         let mut cmd = stand;
+        let mut com_hist: Vec<nalgebra::Vector3<f64>> = Vec::new();
+        let mut prev_links = None;
+        let mut hit_t: Option<f64> = None;
+        let mut cycles: Vec<(f64, f64, f64, f64, f64)> = Vec::new();
         while !engine.done() {
+            // cart-table ZMP of the true COM and its true acceleration (world frame)
+            let cw = world.com();
+            let cart = (com_hist.len() == 2).then(|| {
+                let a = (cw - 2.0 * com_hist[0] + com_hist[1]) / 1e-4;
+                let h = cw.z;
+                let p = nalgebra::Vector3::new(cw.x - h / 9.81 * a.x, cw.y - h / 9.81 * a.y, 0.0);
+                (world.sole_poses()[si].inverse() * Point3::from(p))
+                    .xy()
+                    .coords
+            });
+            com_hist.insert(0, cw);
+            com_hist.truncate(2);
+            // whole-body ZMP from every link's momentum (angular momentum included): where the
+            // moment of gravity and inertia about the support sole's plane has no horizontal part
+            let links = world.link_momenta();
+            let sole_z = world.sole_poses()[si].translation.z;
+            let full = prev_links.as_ref().map(|prev: &Vec<LinkMomentum>| {
+                let (mut fz, mut mx, mut my) = (0.0, 0.0, 0.0);
+                for (l, p) in links.iter().zip(prev) {
+                    let a = (l.velocity - p.velocity) / 0.01;
+                    let ld = (l.angular_momentum - p.angular_momentum) / 0.01;
+                    let f = l.mass_kg * (a + nalgebra::Vector3::new(0.0, 0.0, 9.81));
+                    let r = l.com;
+                    fz += f.z;
+                    mx += r.x * f.z - (r.z - sole_z) * f.x - ld.y;
+                    my += r.y * f.z - (r.z - sole_z) * f.y + ld.x;
+                }
+                let p = Point3::new(mx / fz, my / fz, sole_z);
+                (world.sole_poses()[si].inverse() * p).xy().coords
+            });
+            prev_links = Some(links);
             // the truth at the instant of the readings: the end of the last control step
             let forces = world.sole_contact_forces();
             let single = forces[1 - si].iter().map(|f| f.1).sum::<f64>() <= 1.0;
@@ -145,6 +193,37 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     &s.torso_accel_world,
                 );
             }
+            if let (Some((zmp, _, _)), Some(c)) = (&truth, cart) {
+                sq_cart += (c - zmp).norm_squared();
+                n_cart += 1;
+                let plain_i = plain;
+                let meas_i = variants
+                    .iter()
+                    .position(|v| !v.model && v.tilt == 0.03 && !v.from_kinematics && v.accel == 0)
+                    .unwrap();
+                let model_i = variants
+                    .iter()
+                    .position(|v| {
+                        v.model
+                            && v.compliance == 0.0
+                            && v.tilt == 0.03
+                            && !v.from_kinematics
+                            && v.accel == 0
+                    })
+                    .unwrap();
+                let _ = plain_i;
+                cycles.push((
+                    world.time(),
+                    (c - zmp).norm_squared(),
+                    (to_sole(ests[meas_i].zmp) - zmp).norm_squared(),
+                    (to_sole(ests[model_i].zmp) - zmp).norm_squared(),
+                    full.map_or(0.0, |f| (f - zmp).norm_squared()),
+                ));
+                if let Some(f) = full {
+                    sq_full += (f - zmp).norm_squared();
+                    sq_full_cart += (f - c).norm_squared();
+                }
+            }
             if let Some((zmp, com, q)) = truth {
                 for (i, e) in ests.iter().enumerate() {
                     sq[i][0] += (to_sole(e.zmp) - zmp).norm_squared();
@@ -161,8 +240,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
                 n += 1;
             }
+            let b0 = world.ball_position();
             world.control_step(&cmd)?;
+            if hit_t.is_none() && (world.ball_position() - b0).norm() > 1e-4 {
+                hit_t = Some(world.time());
+            }
         }
+        let th = hit_t.unwrap_or(f64::INFINITY);
+        for c in cycles.drain(..) {
+            let b = if c.0 < th - 0.1 {
+                0
+            } else if c.0 <= th + 0.1 {
+                1
+            } else {
+                2
+            };
+            bins[b].0 += c.1;
+            bins[b].1 += c.2;
+            bins[b].2 += c.3;
+            bins[b].3 += 1;
+            bins[b].4 += c.4;
+        }
+    }
+    for (name, b) in ["before the strike", "strike ±100 ms", "after"]
+        .iter()
+        .zip(&bins)
+    {
+        let r = |x: f64| (x / b.3.max(1) as f64).sqrt() * 1e3;
+        println!("{name:18} {:4} cycles, from the contact ZMP: whole-body momentum ZMP {:6.2} mm, cart-table of the true COM {:6.2} mm, measured {:6.2} mm, model {:6.2} mm", b.3, r(b.4), r(b.0), r(b.1), r(b.2));
     }
     let rms = |s: f64| (s / n as f64).sqrt();
     println!(
@@ -178,6 +283,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             rms(s[1]) * 1e3
         );
     }
+    println!(
+        "cart-table ZMP of the true COM and its true acceleration: {:.2} mm",
+        (sq_cart / n_cart.max(1) as f64).sqrt() * 1e3
+    );
+    println!(
+        "whole-body momentum ZMP vs contact ZMP: {:.2} mm; vs the cart-table ZMP of the true COM: {:.2} mm",
+        (sq_full / n_cart.max(1) as f64).sqrt() * 1e3,
+        (sq_full_cart / n_cart.max(1) as f64).sqrt() * 1e3
+    );
     println!(
         "\nplain motor model: angle error RMS, and the COM error one joint's model angle causes"
     );

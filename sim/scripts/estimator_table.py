@@ -54,6 +54,8 @@ SETTINGS = [
     ("same, tilt term in the direction a tilt moves the COM",
      {"world": world(expected_from_kinematics="expected_from_kinematics = true",
                      tilt_gain_m_per_rad="tilt_gain_m_per_rad = [-0.030, 0.030]")}),
+    ("COM acceleration: the IMU's plus the COM's relative to the torso",
+     {"world": world(com_accel_imu_plus_relative="com_accel_imu_plus_relative = true")}),
     ("readings 10 ms old", {"world": world(**{"delay = {": "delay = { delay_s = 0.03, sensor_s = 0.01 }"})}),
     ("readings 20 ms old", {"world": world(**{"delay = {": "delay = { delay_s = 0.03, sensor_s = 0.02 }"})}),
     ("same, the model predicting the true angle",

@@ -219,6 +219,10 @@ pub struct EstimatorConfig {
     /// torso acceleration.
     #[serde(default)]
     pub com_accel_from_kinematics: bool,
+    /// COM acceleration = the IMU's torso acceleration plus the COM's acceleration relative to the
+    /// torso, from the estimator's angles and the IMU's orientation.
+    #[serde(default)]
+    pub com_accel_imu_plus_relative: bool,
     /// The kick engine balances with the motor-model estimate (the paper's setup; the shipped
     /// configs/motors.toml, or a `--model` file's motors) instead of the measured-angle one.
     #[serde(default)]
@@ -231,6 +235,7 @@ impl Default for EstimatorConfig {
             tilt_gain_m_per_rad: [0.030, -0.030],
             expected_from_kinematics: false,
             com_accel_from_kinematics: false,
+            com_accel_imu_plus_relative: false,
             balance_with_motor_model: false,
         }
     }
@@ -383,6 +388,12 @@ impl WorldConfig {
                     format!("must be a finite number, got {g}"),
                 ));
             }
+        }
+        if self.estimator.com_accel_from_kinematics && self.estimator.com_accel_imu_plus_relative {
+            return Err(bad(
+                "estimator.com_accel_imu_plus_relative",
+                "choose one COM acceleration: com_accel_from_kinematics is on too".into(),
+            ));
         }
         let p = &self.physics;
         positive("physics.dt_s", p.dt_s)?;
@@ -564,7 +575,8 @@ mod tests {
     }
 
     #[test]
-    fn a_non_finite_tilt_gain_is_named_and_a_file_without_estimator_section_loads() {
+    fn a_non_finite_tilt_gain_or_two_com_accelerations_are_named_and_a_file_without_estimator_section_loads(
+    ) {
         let text = DEFAULT_WORLD_TOML.replacen(
             "tilt_gain_m_per_rad = [0.030, -0.030]",
             "tilt_gain_m_per_rad = [inf, -0.030]",
@@ -574,6 +586,24 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("estimator.tilt_gain_m_per_rad[0]"), "{err}");
+        let text = DEFAULT_WORLD_TOML
+            .replacen(
+                "com_accel_from_kinematics = false",
+                "com_accel_from_kinematics = true",
+                1,
+            )
+            .replacen(
+                "com_accel_imu_plus_relative = false",
+                "com_accel_imu_plus_relative = true",
+                1,
+            );
+        let err = WorldConfig::from_toml_str(&text, ConfigSource::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("estimator.com_accel_imu_plus_relative"),
+            "{err}"
+        );
         // world files from before the [estimator] section keep working, with its defaults
         let start = DEFAULT_WORLD_TOML.find("[estimator]").unwrap();
         let end = DEFAULT_WORLD_TOML.find("[imu]").unwrap();

@@ -43,6 +43,19 @@ struct Sets {
     ccd: CCDSolver,
 }
 
+/// One robot link's motion state, world frame (see [`World::link_momenta`]).
+#[derive(Clone, Copy, Debug)]
+pub struct LinkMomentum {
+    /// Mass, kg.
+    pub mass_kg: f64,
+    /// Centre of mass, m.
+    pub com: Vector3<f64>,
+    /// Velocity of the centre of mass, m/s.
+    pub velocity: Vector3<f64>,
+    /// Angular momentum about its own centre of mass, kg·m²/s.
+    pub angular_momentum: Vector3<f64>,
+}
+
 /// What the robot's own sensors report at the end of a control cycle.
 #[derive(Clone, Debug, Default)]
 pub struct Sensors {
@@ -952,6 +965,25 @@ impl World {
         } else {
             sum
         }
+    }
+
+    /// Every robot link's mass, centre of mass, velocity and angular momentum: what a whole-body
+    /// momentum balance (the multibody ZMP) needs.
+    pub fn link_momenta(&self) -> Vec<LinkMomentum> {
+        self.robot
+            .link_bodies
+            .iter()
+            .map(|h| {
+                let b = &self.sets.bodies[*h];
+                let inertia = b.mass_properties().effective_angular_inertia();
+                LinkMomentum {
+                    mass_kg: b.mass() as f64,
+                    com: v3(b.center_of_mass()),
+                    velocity: v3(b.linvel()),
+                    angular_momentum: v3(inertia * b.angvel()),
+                }
+            })
+            .collect()
     }
 
     /// Total robot mass as simulated, kg.

@@ -42,6 +42,13 @@ pub struct ZmpEstimatorConfig {
     /// kinematics, support sole fixed) instead of the IMU's torso acceleration.
     #[serde(default)]
     pub com_accel_from_kinematics: bool,
+    /// Take the COM acceleration as the IMU's torso acceleration plus the COM's acceleration
+    /// relative to the torso: the second difference of R·c_T, c_T the COM in the torso frame from
+    /// the estimator's angles and R the IMU's torso orientation (roll, pitch). It is the
+    /// kinematic identity c = p_torso + R·c_T differentiated twice, so a swinging leg's share of
+    /// the COM acceleration, which the torso does not feel, is counted.
+    #[serde(default)]
+    pub com_accel_imu_plus_relative: bool,
 }
 
 impl Default for ZmpEstimatorConfig {
@@ -53,6 +60,7 @@ impl Default for ZmpEstimatorConfig {
             gravity_m_s2: 9.81,
             expected_from_kinematics: e.expected_from_kinematics,
             com_accel_from_kinematics: e.com_accel_from_kinematics,
+            com_accel_imu_plus_relative: e.com_accel_imu_plus_relative,
         }
     }
 }
@@ -68,6 +76,7 @@ impl ZmpEstimatorConfig {
             gravity_m_s2: cfg.physics.gravity_m_s2,
             expected_from_kinematics: e.expected_from_kinematics,
             com_accel_from_kinematics: e.com_accel_from_kinematics,
+            com_accel_imu_plus_relative: e.com_accel_imu_plus_relative,
         }
     }
 }
@@ -86,6 +95,8 @@ pub struct ZmpEstimator {
     pub zmp: Vector2<f64>,
     /// The last two COM estimates before the tilt correction (support frame), newest first.
     history: Vec<Vector3<f64>>,
+    /// The last two COM offsets from the torso origin, R·c_T (world-aligned axes), newest first.
+    relative_history: Vec<Vector3<f64>>,
 }
 
 impl ZmpEstimator {
@@ -115,6 +126,7 @@ impl ZmpEstimator {
             com: Vector3::zeros(),
             zmp: Vector2::zeros(),
             history: Vec::new(),
+            relative_history: Vec::new(),
         }
     }
 
@@ -199,6 +211,18 @@ impl ZmpEstimator {
             self.history.insert(0, c.coords);
             self.history.truncate(2);
             a
+        } else if self.cfg.com_accel_imu_plus_relative {
+            let r =
+                nalgebra::Rotation3::from_euler_angles(torso_roll_pitch.0, torso_roll_pitch.1, 0.0)
+                    * kin.com(&self.angles);
+            let rel = if self.relative_history.len() == 2 {
+                (r - 2.0 * self.relative_history[0] + self.relative_history[1]) / (0.01 * 0.01)
+            } else {
+                Vector3::zeros()
+            };
+            self.relative_history.insert(0, r);
+            self.relative_history.truncate(2);
+            torso_accel_world + rel
         } else {
             *torso_accel_world
         };
@@ -431,6 +455,51 @@ mod tests {
             e.zmp,
             e.com
         );
+    }
+
+    #[test]
+    fn a_kick_leg_swung_forward_faster_and_faster_moves_the_imu_plus_relative_zmp_back() {
+        // a still torso (no IMU acceleration) over the left foot while the right hip pitch
+        // accelerates forward (NAO: more negative) at a constant 50 rad/s²: the COM accelerates
+        // forward relative to the torso, so the ZMP lies behind the COM; the IMU-only estimate
+        // cannot see it
+        let (k, q0) = (kin(), pose());
+        let hip = Joint::RHipPitch.index();
+        let estimate = |plus_relative: bool| {
+            let mut e = ZmpEstimator::new(
+                ZmpEstimatorConfig {
+                    use_motor_model: false,
+                    tilt_gain_m_per_rad: [0.0, 0.0],
+                    com_accel_imu_plus_relative: plus_relative,
+                    ..Default::default()
+                },
+                BTreeMap::new(),
+                &q0,
+            );
+            for i in 0..4 {
+                let t = 0.01 * i as f64;
+                let mut q = q0;
+                q[hip] -= 0.5 * 50.0 * t * t;
+                e.update(
+                    &k,
+                    Side::Left,
+                    &q,
+                    &q,
+                    (0.0, 0.0),
+                    (0.0, 0.0),
+                    &Vector3::zeros(),
+                );
+            }
+            e
+        };
+        let imu = estimate(false);
+        assert!((imu.zmp - imu.com.xy()).norm() < 1e-12);
+        let both = estimate(true);
+        let shift = both.zmp.x - both.com.x;
+        // the leg (≈ 1 kg of 5.3 kg, its COM ≈ 0.1 m below the hip) at 50 rad/s²: a COM
+        // acceleration of ≈ 1 m/s², ≈ 2–3 cm of ZMP shift at a 0.25 m COM height; the bounds
+        // allow a factor of 4 either way for the leg's real mass distribution
+        assert!(shift < -0.006 && shift > -0.1, "ZMP − COM = {shift} m");
     }
 
     #[test]
