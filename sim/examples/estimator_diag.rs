@@ -9,7 +9,9 @@
 //!
 //! `cargo run --release -p nao-kick-sim --example estimator_diag -- [SENSOR_S] [left|right] [WORLD.toml] [TRIALS]`
 //!
-//! SENSOR_S moves that much of the 30 ms dead time to the sensor side (readings that old).
+//! SENSOR_S moves that much of the 30 ms dead time to the sensor side (readings that old). A motor
+//! file named by the `MOTORS` environment variable (e.g. configs/motors_sim.toml) replaces the
+//! shipped configs/motors.toml.
 use nalgebra::{Point3, Vector2};
 use nao_kick_sim::balance::zmp::{centre_of_pressure, ZmpEstimator, ZmpEstimatorConfig};
 use nao_kick_sim::kinematics::{Kinematics, Side};
@@ -26,7 +28,7 @@ struct Variant {
     tilt: f64,
     from_kinematics: bool,
     /// 0: the IMU's torso acceleration, 1: the estimated COM's second difference, 2: the IMU's
-    /// plus the COM's relative to the torso
+    /// plus the COM's relative to the torso, 3: the whole-body ZMP instead of the cart-table
     accel: u8,
 }
 
@@ -53,7 +55,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         include_str!("../../configs/kicks/sim_forward.toml"),
         "configs/kicks/sim_forward.toml",
     )?;
-    let base = nao_kick_sim::motor::model::default_motor_params();
+    // the shipped motors (B-Human's real-NAO fits), or a motor file (`motor fit` writes one)
+    // named by the MOTORS environment variable
+    let base = match std::env::var("MOTORS") {
+        Ok(f) => nao_kick_sim::motor::model::MotorFile::parse(&std::fs::read_to_string(&f)?, &f)?,
+        Err(_) => nao_kick_sim::motor::model::default_motor_params(),
+    };
     let mut variants = Vec::new();
     // the paper's sign, no tilt term, and the sign of a rigid tilt about the sole (see README)
     for (tilt, from_kinematics) in [
@@ -64,7 +71,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         (-0.1, true),
     ] {
         for (model, compliance) in [(false, 0.0), (true, 0.0), (true, 1.0 / 80.0)] {
-            for accel in [0u8, 1, 2] {
+            for accel in [0u8, 1, 2, 3] {
+                if accel == 3 && (tilt != 0.03 || from_kinematics) {
+                    // the whole-body ZMP has no tilt term
+                    continue;
+                }
                 let who = if !model {
                     "measured"
                 } else if compliance > 0.0 {
@@ -76,7 +87,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     name: format!(
                         "{who:17} P {tilt:+.2} γ-FK {} c̈ {}",
                         from_kinematics as u8,
-                        ["IMU", "FK", "IMU+rel"][accel as usize]
+                        ["IMU", "FK", "IMU+rel", "whole-body"][accel as usize]
                     ),
                     model,
                     compliance,
@@ -93,6 +104,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut n = 0usize;
     let (mut sq_cart, mut n_cart) = (0.0f64, 0usize);
     let (mut sq_full, mut sq_full_cart) = (0.0f64, 0.0f64);
+    let mut sq_wb_true = 0.0f64;
     let mut bins = [(0.0f64, 0.0f64, 0.0f64, 0usize, 0.0f64); 3];
     for trial in 0..trials {
         world.reset(trial);
@@ -113,6 +125,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         expected_from_kinematics: v.from_kinematics,
                         com_accel_from_kinematics: v.accel == 1,
                         com_accel_imu_plus_relative: v.accel == 2,
+                        whole_body: v.accel == 3,
                         ..Default::default()
                     },
                     if v.model { m } else { Default::default() },
@@ -120,6 +133,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 )
             })
             .collect();
+        let mut wb_true = ZmpEstimator::new(
+            ZmpEstimatorConfig {
+                use_motor_model: false,
+                whole_body: true,
+                ..Default::default()
+            },
+            Default::default(),
+            &q0,
+        );
         let plain = variants
             .iter()
             .position(|v| v.model && v.compliance == 0.0 && v.tilt == 0.0 && v.accel == 0)
@@ -192,6 +214,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     (0.0, 0.0),
                     &s.torso_accel_world,
                 );
+            }
+            let q_true = world.true_joint_angles();
+            wb_true.update(
+                &kin,
+                support,
+                &last,
+                &q_true,
+                rp,
+                (0.0, 0.0),
+                &s.torso_accel_world,
+            );
+            if let Some((zmp, _, _)) = &truth {
+                sq_wb_true += (to_sole(wb_true.zmp) - zmp).norm_squared();
             }
             if let (Some((zmp, _, _)), Some(c)) = (&truth, cart) {
                 sq_cart += (c - zmp).norm_squared();
@@ -283,6 +318,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             rms(s[1]) * 1e3
         );
     }
+    println!(
+        "whole-body estimate from the true angles: {:.2} mm",
+        (sq_wb_true / n.max(1) as f64).sqrt() * 1e3
+    );
     println!(
         "cart-table ZMP of the true COM and its true acceleration: {:.2} mm",
         (sq_cart / n_cart.max(1) as f64).sqrt() * 1e3

@@ -21,6 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 WORLD = (ROOT / "configs/world.toml").read_text()
 MOTORS = (ROOT / "configs/motors.toml").read_text()
+MOTORS_SIM = (ROOT / "configs/motors_sim.toml").read_text()
 
 
 def world(**subs):
@@ -34,10 +35,10 @@ def world(**subs):
     return text
 
 
-def model(motor_sub=None, sensor_s=None):
-    """A model file (`--model`): the shipped motors (with `motor_sub` applied) and the world's
-    actuator and turf sections."""
-    motors = MOTORS[MOTORS.index("[joints."):].replace("[joints.", "[motors.")
+def model(motor_sub=None, sensor_s=None, motors_text=MOTORS):
+    """A model file (`--model`): the shipped motors (or `motors_text`, with `motor_sub` applied)
+    and the world's actuator and turf sections."""
+    motors = motors_text[motors_text.index("[joints."):].replace("[joints.", "[motors.")
     if motor_sub:
         motors = re.sub(motor_sub[0], motor_sub[1], motors)
     actuator = WORLD[WORLD.index("[actuator]"):WORLD.index("# The kick engine")]
@@ -60,6 +61,9 @@ SETTINGS = [
     ("readings 20 ms old", {"world": world(**{"delay = {": "delay = { delay_s = 0.03, sensor_s = 0.02 }"})}),
     ("same, the model predicting the true angle",
      {"model": model(motor_sub=(r"delay_s = 0\.03", "delay_s = 0.01"), sensor_s=0.02)}),
+    ("whole-body ZMP instead of the cart-table model", {"world": world(whole_body="whole_body = true")}),
+    ("motors fitted to the simulated robot", {"model": model(motors_text=MOTORS_SIM)}),
+    ("both", {"world": world(whole_body="whole_body = true"), "model": model(motors_text=MOTORS_SIM)}),
     ("load compliance in the motor model",
      {"model": model(motor_sub=(r"(delay_s = 0\.03)", r"\1\ncompliance_rad_per_nm = 0.0125"))}),
 ]

@@ -223,6 +223,9 @@ pub struct EstimatorConfig {
     /// torso, from the estimator's angles and the IMU's orientation.
     #[serde(default)]
     pub com_accel_imu_plus_relative: bool,
+    /// A whole-body ZMP (every link's COM and its acceleration) instead of the cart-table model.
+    #[serde(default)]
+    pub whole_body: bool,
     /// The kick engine balances with the motor-model estimate (the paper's setup; the shipped
     /// configs/motors.toml, or a `--model` file's motors) instead of the measured-angle one.
     #[serde(default)]
@@ -236,6 +239,7 @@ impl Default for EstimatorConfig {
             expected_from_kinematics: false,
             com_accel_from_kinematics: false,
             com_accel_imu_plus_relative: false,
+            whole_body: false,
             balance_with_motor_model: false,
         }
     }
@@ -388,6 +392,15 @@ impl WorldConfig {
                     format!("must be a finite number, got {g}"),
                 ));
             }
+        }
+        if self.estimator.whole_body
+            && (self.estimator.com_accel_from_kinematics
+                || self.estimator.com_accel_imu_plus_relative)
+        {
+            return Err(bad(
+                "estimator.whole_body",
+                "the whole-body ZMP takes its own accelerations: turn com_accel_from_kinematics and com_accel_imu_plus_relative off".into(),
+            ));
         }
         if self.estimator.com_accel_from_kinematics && self.estimator.com_accel_imu_plus_relative {
             return Err(bad(
@@ -604,6 +617,19 @@ mod tests {
             err.contains("estimator.com_accel_imu_plus_relative"),
             "{err}"
         );
+        let text = DEFAULT_WORLD_TOML
+            .replacen("whole_body = false", "whole_body = true", 1)
+            .replacen(
+                "com_accel_from_kinematics = false",
+                "com_accel_from_kinematics = true",
+                1,
+            );
+        let err = WorldConfig::from_toml_str(&text, ConfigSource::default())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("estimator.whole_body"), "{err}");
+        let text = DEFAULT_WORLD_TOML.replacen("whole_body = false", "whole_body = true", 1);
+        assert!(WorldConfig::from_toml_str(&text, ConfigSource::default()).is_ok());
         // world files from before the [estimator] section keep working, with its defaults
         let start = DEFAULT_WORLD_TOML.find("[estimator]").unwrap();
         let end = DEFAULT_WORLD_TOML.find("[imu]").unwrap();

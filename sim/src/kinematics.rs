@@ -181,6 +181,15 @@ impl Kinematics {
         Some(self.link_poses(q)[i])
     }
 
+    /// Every link's mass (kg) and centre of mass in the torso frame (m) at joint angles `q`.
+    pub fn link_coms(&self, q: &JointArray) -> Vec<(f64, Vector3<f64>)> {
+        self.links
+            .iter()
+            .zip(self.link_poses(q))
+            .map(|(l, p)| (l.mass, (p * Point3::from(l.com)).coords))
+            .collect()
+    }
+
     /// Whole-body centre of mass in the torso frame, m.
     pub fn com(&self, q: &JointArray) -> Vector3<f64> {
         let poses = self.link_poses(q);

@@ -49,6 +49,14 @@ pub struct ZmpEstimatorConfig {
     /// the COM acceleration, which the torso does not feel, is counted.
     #[serde(default)]
     pub com_accel_imu_plus_relative: bool,
+    /// Replace the cart-table model by a whole-body one: every link's COM (forward kinematics of
+    /// the estimator's angles, turned by the IMU's roll and pitch about the torso) accelerates with
+    /// the IMU's torso acceleration plus its own second difference, and the ZMP is where the moment
+    /// of gravity and of these inertial forces about the ground has no horizontal part. The IMU's
+    /// orientation enters the geometry, so the tilt term is not added; the links' own spin is left
+    /// out.
+    #[serde(default)]
+    pub whole_body: bool,
 }
 
 impl Default for ZmpEstimatorConfig {
@@ -61,6 +69,7 @@ impl Default for ZmpEstimatorConfig {
             expected_from_kinematics: e.expected_from_kinematics,
             com_accel_from_kinematics: e.com_accel_from_kinematics,
             com_accel_imu_plus_relative: e.com_accel_imu_plus_relative,
+            whole_body: e.whole_body,
         }
     }
 }
@@ -77,6 +86,7 @@ impl ZmpEstimatorConfig {
             expected_from_kinematics: e.expected_from_kinematics,
             com_accel_from_kinematics: e.com_accel_from_kinematics,
             com_accel_imu_plus_relative: e.com_accel_imu_plus_relative,
+            whole_body: e.whole_body,
         }
     }
 }
@@ -97,6 +107,9 @@ pub struct ZmpEstimator {
     history: Vec<Vector3<f64>>,
     /// The last two COM offsets from the torso origin, R·c_T (world-aligned axes), newest first.
     relative_history: Vec<Vector3<f64>>,
+    /// The whole-body model's last two sets of link COMs from the torso origin (world-aligned
+    /// axes), newest first.
+    links_history: Vec<Vec<Vector3<f64>>>,
 }
 
 impl ZmpEstimator {
@@ -106,6 +119,17 @@ impl ZmpEstimator {
         params: BTreeMap<Joint, MotorParams>,
         q0: &JointArray,
     ) -> Self {
+        // the two HipYawPitch joints are one motor: a file that fits one of them (as `motor fit`
+        // does) models both, rather than leaving the other to the sensors
+        let mut params = params;
+        for (a, b) in [
+            (Joint::LHipYawPitch, Joint::RHipYawPitch),
+            (Joint::RHipYawPitch, Joint::LHipYawPitch),
+        ] {
+            if let (Some(p), false) = (params.get(&a).cloned(), params.contains_key(&b)) {
+                params.insert(b, p);
+            }
+        }
         let states = params
             .keys()
             .map(|j| (*j, MotorState::at_rest(q0[j.index()])))
@@ -127,6 +151,7 @@ impl ZmpEstimator {
             zmp: Vector2::zeros(),
             history: Vec::new(),
             relative_history: Vec::new(),
+            links_history: Vec::new(),
         }
     }
 
@@ -195,6 +220,9 @@ impl ZmpEstimator {
             }
             (ankle, c) = com_in_support(&self.angles);
         }
+        if self.cfg.whole_body {
+            return self.whole_body_zmp(kin, support, torso_roll_pitch, torso_accel_world);
+        }
         // the torso orientation the angles imply with the support sole flat (γ), or upright
         let expected = if self.cfg.expected_from_kinematics {
             let (r, p, _) = ankle.inverse().rotation.euler_angles();
@@ -232,6 +260,59 @@ impl ZmpEstimator {
         let h = c.z + kin_foot_height();
         let k = h / g;
         self.zmp = Vector2::new(c.x - k * accel.x, c.y - k * accel.y);
+        self.zmp
+    }
+}
+
+impl ZmpEstimator {
+    /// The whole-body ZMP (see [`ZmpEstimatorConfig::whole_body`]) from the angles already in
+    /// `self.angles`; sets `com` and `zmp` in the support ankle's frame, turned upright (the sole
+    /// assumed flat on the ground, its yaw kept).
+    fn whole_body_zmp(
+        &mut self,
+        kin: &Kinematics,
+        support: Side,
+        torso_roll_pitch: (f64, f64),
+        torso_accel_world: &Vector3<f64>,
+    ) -> Vector2<f64> {
+        let g = self.cfg.gravity_m_s2;
+        let dt = 0.01;
+        let turn =
+            nalgebra::Rotation3::from_euler_angles(torso_roll_pitch.0, torso_roll_pitch.1, 0.0);
+        let links = kin.link_coms(&self.angles);
+        let positions: Vec<Vector3<f64>> = links.iter().map(|(_, c)| turn * c).collect();
+        let ankle_in_torso = kin.ankle_pose(&self.angles, support);
+        let ankle = turn * ankle_in_torso.translation.vector;
+        let (_, _, yaw) = (turn * ankle_in_torso.rotation.to_rotation_matrix()).euler_angles();
+        let ground_z = ankle.z - kin_foot_height();
+        let (mut fz, mut mx, mut my, mut mass) = (0.0, 0.0, 0.0, 0.0);
+        let mut com = Vector3::zeros();
+        for (i, ((m, _), r)) in links.iter().zip(&positions).enumerate() {
+            let a = match self.links_history.as_slice() {
+                [h1, h2] => torso_accel_world + (r - 2.0 * h1[i] + h2[i]) / (dt * dt),
+                _ => *torso_accel_world,
+            };
+            let d = r - ankle;
+            let f = m * (g + a.z);
+            fz += f;
+            mx += d.x * f - m * (r.z - ground_z) * a.x;
+            my += d.y * f - m * (r.z - ground_z) * a.y;
+            com += d * *m;
+            mass += m;
+        }
+        self.links_history.insert(0, positions);
+        self.links_history.truncate(2);
+        // into the ankle's frame: the horizontal axes turned by the sole's yaw
+        let unyaw = nalgebra::Rotation2::new(-yaw);
+        let com = com / mass;
+        let c = unyaw * com.xy();
+        self.com = Vector3::new(c.x, c.y, com.z);
+        self.zmp = if fz > 0.0 {
+            unyaw * Vector2::new(mx / fz, my / fz)
+        } else {
+            // in free fall the ZMP is undefined: the COM's ground point stands in
+            c
+        };
         self.zmp
     }
 }
@@ -500,6 +581,80 @@ mod tests {
         // acceleration of ≈ 1 m/s², ≈ 2–3 cm of ZMP shift at a 0.25 m COM height; the bounds
         // allow a factor of 4 either way for the leg's real mass distribution
         assert!(shift < -0.006 && shift > -0.1, "ZMP − COM = {shift} m");
+    }
+
+    #[test]
+    fn whole_body_zmp_of_a_still_robot_lies_under_the_com_of_the_cart_table_model() {
+        // an IMU that reports the lean the angles imply over the flat sole: the whole-body
+        // geometry is the cart-table's, and with nothing accelerating the ZMP is under the COM
+        let (k, q) = (kin(), pose());
+        let (r, p, _) = k
+            .ankle_pose(&q, Side::Left)
+            .inverse()
+            .rotation
+            .euler_angles();
+        let cfg = |whole_body: bool| ZmpEstimatorConfig {
+            use_motor_model: false,
+            tilt_gain_m_per_rad: [0.0, 0.0],
+            whole_body,
+            ..Default::default()
+        };
+        let cart = run(cfg(false), BTreeMap::new(), (r, p));
+        let whole = run(cfg(true), BTreeMap::new(), (r, p));
+        assert!(
+            (whole.com - cart.com).norm() < 1e-9,
+            "{:?} vs {:?}",
+            whole.com,
+            cart.com
+        );
+        assert!(
+            (whole.zmp - cart.com.xy()).norm() < 1e-9,
+            "{:?} vs {:?}",
+            whole.zmp,
+            cart.com
+        );
+    }
+
+    #[test]
+    fn a_swinging_leg_below_the_com_moves_the_whole_body_zmp_less_than_the_cart_table_says() {
+        // the swing leg's inertial force acts on its own, lower lever arm, not on the COM height
+        // the cart-table model gives every mass: same sign, smaller shift
+        let (k, q0) = (kin(), pose());
+        let hip = Joint::RHipPitch.index();
+        let estimate = |whole_body: bool| {
+            let mut e = ZmpEstimator::new(
+                ZmpEstimatorConfig {
+                    use_motor_model: false,
+                    tilt_gain_m_per_rad: [0.0, 0.0],
+                    com_accel_imu_plus_relative: !whole_body,
+                    whole_body,
+                    ..Default::default()
+                },
+                BTreeMap::new(),
+                &q0,
+            );
+            for i in 0..4 {
+                let t = 0.01 * i as f64;
+                let mut q = q0;
+                q[hip] -= 0.5 * 50.0 * t * t;
+                e.update(
+                    &k,
+                    Side::Left,
+                    &q,
+                    &q,
+                    (0.0, 0.0),
+                    (0.0, 0.0),
+                    &Vector3::zeros(),
+                );
+            }
+            e.zmp.x - e.com.x
+        };
+        let (cart, whole) = (estimate(false), estimate(true));
+        assert!(cart < -0.006, "cart-table shift {cart} m");
+        assert!(
+            whole < 0.0 && whole > cart,
+            "whole-body shift {whole} m, cart-table {cart} m"
+        );
     }
 
     #[test]

@@ -179,6 +179,20 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_fit_of_the_simulated_robot_parses_and_differs_from_the_real_nao_values() {
+        let p = MotorFile::parse(
+            include_str!("../../../configs/motors_sim.toml"),
+            "configs/motors_sim.toml",
+        )
+        .unwrap();
+        // eleven leg motors: `motor fit` fits the shared HipYawPitch once
+        assert_eq!(p.len(), 11, "{:?}", p.keys());
+        assert!(p.values().all(|m| m.is_valid()));
+        // the simulator's PD servos are less damped than B-Human's real-NAO fit (D = 1.5)
+        assert!(p.values().all(|m| m.d < 1.2), "{p:?}");
+    }
+
+    #[test]
     fn a_step_shows_after_the_dead_time_and_settles_at_k_u() {
         let p = MotorParams {
             t_s: 0.02,
