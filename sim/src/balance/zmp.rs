@@ -458,6 +458,38 @@ mod tests {
         e
     }
 
+    /// A still torso (no IMU acceleration, upright) over the left foot while the right hip pitch
+    /// accelerates forward (NAO: more negative) at a constant 50 rad/s² for four cycles, with
+    /// the measured angles and no tilt term.
+    fn swing(cfg: ZmpEstimatorConfig) -> ZmpEstimator {
+        let (k, q0) = (kin(), pose());
+        let hip = Joint::RHipPitch.index();
+        let mut e = ZmpEstimator::new(
+            ZmpEstimatorConfig {
+                use_motor_model: false,
+                tilt_gain_m_per_rad: [0.0, 0.0],
+                ..cfg
+            },
+            BTreeMap::new(),
+            &q0,
+        );
+        for i in 0..4 {
+            let t = 0.01 * i as f64;
+            let mut q = q0;
+            q[hip] -= 0.5 * 50.0 * t * t;
+            e.update(
+                &k,
+                Side::Left,
+                &q,
+                &q,
+                (0.0, 0.0),
+                (0.0, 0.0),
+                &Vector3::zeros(),
+            );
+        }
+        e
+    }
+
     #[test]
     fn with_the_expected_orientation_from_kinematics_a_tilt_the_angles_explain_moves_nothing() {
         // the pose leans the torso forward over the flat sole (ankle −0.35 ≠ −0.4): an IMU that
@@ -540,38 +572,13 @@ mod tests {
 
     #[test]
     fn a_kick_leg_swung_forward_faster_and_faster_moves_the_imu_plus_relative_zmp_back() {
-        // a still torso (no IMU acceleration) over the left foot while the right hip pitch
-        // accelerates forward (NAO: more negative) at a constant 50 rad/s²: the COM accelerates
-        // forward relative to the torso, so the ZMP lies behind the COM; the IMU-only estimate
-        // cannot see it
-        let (k, q0) = (kin(), pose());
-        let hip = Joint::RHipPitch.index();
+        // the COM accelerates forward relative to the torso, so the ZMP lies behind the COM; the
+        // IMU-only estimate cannot see it
         let estimate = |plus_relative: bool| {
-            let mut e = ZmpEstimator::new(
-                ZmpEstimatorConfig {
-                    use_motor_model: false,
-                    tilt_gain_m_per_rad: [0.0, 0.0],
-                    com_accel_imu_plus_relative: plus_relative,
-                    ..Default::default()
-                },
-                BTreeMap::new(),
-                &q0,
-            );
-            for i in 0..4 {
-                let t = 0.01 * i as f64;
-                let mut q = q0;
-                q[hip] -= 0.5 * 50.0 * t * t;
-                e.update(
-                    &k,
-                    Side::Left,
-                    &q,
-                    &q,
-                    (0.0, 0.0),
-                    (0.0, 0.0),
-                    &Vector3::zeros(),
-                );
-            }
-            e
+            swing(ZmpEstimatorConfig {
+                com_accel_imu_plus_relative: plus_relative,
+                ..Default::default()
+            })
         };
         let imu = estimate(false);
         assert!((imu.zmp - imu.com.xy()).norm() < 1e-12);
@@ -619,34 +626,12 @@ mod tests {
     fn a_swinging_leg_below_the_com_moves_the_whole_body_zmp_less_than_the_cart_table_says() {
         // the swing leg's inertial force acts on its own, lower lever arm, not on the COM height
         // the cart-table model gives every mass: same sign, smaller shift
-        let (k, q0) = (kin(), pose());
-        let hip = Joint::RHipPitch.index();
         let estimate = |whole_body: bool| {
-            let mut e = ZmpEstimator::new(
-                ZmpEstimatorConfig {
-                    use_motor_model: false,
-                    tilt_gain_m_per_rad: [0.0, 0.0],
-                    com_accel_imu_plus_relative: !whole_body,
-                    whole_body,
-                    ..Default::default()
-                },
-                BTreeMap::new(),
-                &q0,
-            );
-            for i in 0..4 {
-                let t = 0.01 * i as f64;
-                let mut q = q0;
-                q[hip] -= 0.5 * 50.0 * t * t;
-                e.update(
-                    &k,
-                    Side::Left,
-                    &q,
-                    &q,
-                    (0.0, 0.0),
-                    (0.0, 0.0),
-                    &Vector3::zeros(),
-                );
-            }
+            let e = swing(ZmpEstimatorConfig {
+                com_accel_imu_plus_relative: !whole_body,
+                whole_body,
+                ..Default::default()
+            });
             e.zmp.x - e.com.x
         };
         let (cart, whole) = (estimate(false), estimate(true));
