@@ -107,8 +107,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut sq_wb_true = 0.0f64;
     let mut bins = [(0.0f64, 0.0f64, 0.0f64, 0usize, 0.0f64); 3];
     for trial in 0..trials {
+        // as `nao-kick kick` places it: ±1 cm at random (seeded by the trial), mirrored for the
+        // left foot
         world.reset(trial);
-        let ball = world.ball_start_for(kick);
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(trial);
+        let (dx, dy): (f64, f64) = (
+            rand::Rng::random_range(&mut rng, -0.01..0.01),
+            rand::Rng::random_range(&mut rng, -0.01..0.01),
+        );
+        let mut ball = world.ball_start() + nalgebra::Vector3::new(dx, dy, 0.0);
+        if kick == Side::Left {
+            ball.y = -ball.y;
+        }
         world.set_ball(ball, nalgebra::Vector3::zeros(), false)?;
         let stand = *world.stand_pose();
         let q0 = world.sensors().joint_angles;

@@ -66,6 +66,13 @@ SETTINGS = [
     ("both", {"world": world(whole_body="whole_body = true"), "model": model(motors_text=MOTORS_SIM)}),
     ("load compliance in the motor model",
      {"model": model(motor_sub=(r"(delay_s = 0\.03)", r"\1\ncompliance_rad_per_nm = 0.0125"))}),
+    ("whole-body ZMP and load compliance",
+     {"world": world(whole_body="whole_body = true"),
+      "model": model(motor_sub=(r"(delay_s = 0\.03)", r"\1\ncompliance_rad_per_nm = 0.0125"))}),
+    ("same, motors fitted to the simulated robot",
+     {"world": world(whole_body="whole_body = true"),
+      "model": model(motor_sub=(r"(delay_s = 0\.03)", r"\1\ncompliance_rad_per_nm = 0.0125"),
+                     motors_text=MOTORS_SIM)}),
 ]
 
 KEYS = ["zmp_estimate_rms_model_m", "zmp_estimate_rms_measured_m", "com_estimate_rms_model_m",

@@ -192,36 +192,21 @@ impl ZmpEstimator {
             (ankle, ankle.inverse() * Point3::from(kin.com(q)))
         };
         let (mut ankle, mut c) = com_in_support(&self.angles);
+        if self.cfg.whole_body {
+            return self.whole_body_zmp(kin, support, torso_roll_pitch, torso_accel_world);
+        }
         if self.cfg.use_motor_model && self.params.values().any(|p| p.compliance_rad_per_nm != 0.0)
         {
-            // the support leg's servos give way under the ground reaction: the whole weight
-            // plus the measured acceleration, acting at the ZMP of the uncorrected angles
+            // the support leg's servos give way under the ground reaction, acting at the ZMP of
+            // the uncorrected angles
             let k = (c.z + kin_foot_height()) / g;
-            let p = Point3::new(
+            let point = Point3::new(
                 c.x - k * torso_accel_world.x,
                 c.y - k * torso_accel_world.y,
                 -kin_foot_height(),
             );
-            let m = kin.mass();
-            let force = ankle.rotation
-                * Vector3::new(
-                    m * torso_accel_world.x,
-                    m * torso_accel_world.y,
-                    m * (g + torso_accel_world.z),
-                );
-            let gravity = ankle.rotation * Vector3::new(0.0, 0.0, -g);
-            let tau = kin.leg_load_torques(&self.angles, support, &(ankle * p), &force, &gravity);
-            for (j, t) in support.joints().iter().zip(tau) {
-                if let Some(mp) = self.params.get(j) {
-                    let (lo, hi) = kin.limits(*j);
-                    let a = &mut self.angles[j.index()];
-                    *a = (*a + mp.compliance_rad_per_nm * t).clamp(lo, hi);
-                }
-            }
+            self.give_way(kin, support, point, torso_accel_world);
             (ankle, c) = com_in_support(&self.angles);
-        }
-        if self.cfg.whole_body {
-            return self.whole_body_zmp(kin, support, torso_roll_pitch, torso_accel_world);
         }
         // the torso orientation the angles imply with the support sole flat (γ), or upright
         let expected = if self.cfg.expected_from_kinematics {
@@ -279,41 +264,95 @@ impl ZmpEstimator {
         let dt = 0.01;
         let turn =
             nalgebra::Rotation3::from_euler_angles(torso_roll_pitch.0, torso_roll_pitch.1, 0.0);
-        let links = kin.link_coms(&self.angles);
-        let positions: Vec<Vector3<f64>> = links.iter().map(|(_, c)| turn * c).collect();
-        let ankle_in_torso = kin.ankle_pose(&self.angles, support);
-        let ankle = turn * ankle_in_torso.translation.vector;
-        let (_, _, yaw) = (turn * ankle_in_torso.rotation.to_rotation_matrix()).euler_angles();
-        let ground_z = ankle.z - kin_foot_height();
-        let (mut fz, mut mx, mut my, mut mass) = (0.0, 0.0, 0.0, 0.0);
-        let mut com = Vector3::zeros();
-        for (i, ((m, _), r)) in links.iter().zip(&positions).enumerate() {
-            let a = match self.links_history.as_slice() {
+        // link COMs, ankle and the sole's yaw, world-aligned axes from the torso origin
+        let place = |q: &JointArray| {
+            let links = kin.link_coms(q);
+            let positions: Vec<Vector3<f64>> = links.iter().map(|(_, c)| turn * c).collect();
+            let ankle_in_torso = kin.ankle_pose(q, support);
+            let ankle = turn * ankle_in_torso.translation.vector;
+            let (_, _, yaw) = (turn * ankle_in_torso.rotation.to_rotation_matrix()).euler_angles();
+            (links, positions, ankle, yaw)
+        };
+        let (links, positions, ankle, yaw) = place(&self.angles);
+        // the accelerations come from the angles before any load compliance, so that the sag
+        // they are given does not feed back through its own second difference
+        let accels: Vec<Vector3<f64>> = positions
+            .iter()
+            .enumerate()
+            .map(|(i, r)| match self.links_history.as_slice() {
                 [h1, h2] => torso_accel_world + (r - 2.0 * h1[i] + h2[i]) / (dt * dt),
                 _ => *torso_accel_world,
-            };
-            let d = r - ankle;
-            let f = m * (g + a.z);
-            fz += f;
-            mx += d.x * f - m * (r.z - ground_z) * a.x;
-            my += d.y * f - m * (r.z - ground_z) * a.y;
-            com += d * *m;
-            mass += m;
-        }
-        self.links_history.insert(0, positions);
+            })
+            .collect();
+        self.links_history.insert(0, positions.clone());
         self.links_history.truncate(2);
-        // into the ankle's frame: the horizontal axes turned by the sole's yaw
-        let unyaw = nalgebra::Rotation2::new(-yaw);
-        let com = com / mass;
-        let c = unyaw * com.xy();
-        self.com = Vector3::new(c.x, c.y, com.z);
-        self.zmp = if fz > 0.0 {
-            unyaw * Vector2::new(mx / fz, my / fz)
-        } else {
-            // in free fall the ZMP is undefined: the COM's ground point stands in
-            c
+        // COM and ZMP in the ankle's frame: the horizontal axes turned by the sole's yaw
+        let solve = |positions: &[Vector3<f64>], ankle: Vector3<f64>, yaw: f64| {
+            let ground_z = ankle.z - kin_foot_height();
+            let (mut fz, mut mx, mut my, mut mass) = (0.0, 0.0, 0.0, 0.0);
+            let mut com = Vector3::zeros();
+            for (((m, _), r), a) in links.iter().zip(positions).zip(&accels) {
+                let d = r - ankle;
+                let f = m * (g + a.z);
+                fz += f;
+                mx += d.x * f - m * (r.z - ground_z) * a.x;
+                my += d.y * f - m * (r.z - ground_z) * a.y;
+                com += d * *m;
+                mass += m;
+            }
+            let unyaw = nalgebra::Rotation2::new(-yaw);
+            let com = com / mass;
+            let c = unyaw * com.xy();
+            let zmp = if fz > 0.0 {
+                unyaw * Vector2::new(mx / fz, my / fz)
+            } else {
+                // in free fall the ZMP is undefined: the COM's ground point stands in
+                c
+            };
+            (Vector3::new(c.x, c.y, com.z), zmp)
         };
+        let (mut com, mut zmp) = solve(&positions, ankle, yaw);
+        if self.cfg.use_motor_model && self.params.values().any(|p| p.compliance_rad_per_nm != 0.0)
+        {
+            // the support leg gives way under the ground reaction at this ZMP
+            let point = Point3::new(zmp.x, zmp.y, -kin_foot_height());
+            self.give_way(kin, support, point, torso_accel_world);
+            let (_, positions, ankle, yaw) = place(&self.angles);
+            (com, zmp) = solve(&positions, ankle, yaw);
+        }
+        self.com = com;
+        self.zmp = zmp;
         self.zmp
+    }
+
+    /// Lets the support leg's motor-model angles give way under the ground reaction: the whole
+    /// weight plus the measured acceleration, acting at `point` (support ankle frame), by each
+    /// joint's compliance times its load torque.
+    fn give_way(
+        &mut self,
+        kin: &Kinematics,
+        support: Side,
+        point: Point3<f64>,
+        torso_accel_world: &Vector3<f64>,
+    ) {
+        let g = self.cfg.gravity_m_s2;
+        let ankle = kin.ankle_pose(&self.angles, support);
+        let m = kin.mass();
+        let force = ankle.rotation
+            * Vector3::new(
+                m * torso_accel_world.x,
+                m * torso_accel_world.y,
+                m * (g + torso_accel_world.z),
+            );
+        let gravity = ankle.rotation * Vector3::new(0.0, 0.0, -g);
+        let tau = kin.leg_load_torques(&self.angles, support, &(ankle * point), &force, &gravity);
+        for (j, t) in support.joints().iter().zip(tau) {
+            if let Some(mp) = self.params.get(j) {
+                let (lo, hi) = kin.limits(*j);
+                let a = &mut self.angles[j.index()];
+                *a = (*a + mp.compliance_rad_per_nm * t).clamp(lo, hi);
+            }
+        }
     }
 }
 
