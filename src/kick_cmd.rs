@@ -241,6 +241,8 @@ pub fn run(a: KickArgs, cfg: &WorldConfig) -> Result<()> {
         "zmp_estimate_rms_measured_m": mean(&|o: &KickOutcome| o.zmp_estimate_rms_measured_m),
         "com_estimate_rms_model_m": mean(&|o: &KickOutcome| o.com_estimate_rms_m[0]),
         "com_estimate_rms_measured_m": mean(&|o: &KickOutcome| o.com_estimate_rms_m[1]),
+        "zmp_estimate_rms_whole_body_model_m": mean(&|o: &KickOutcome| o.zmp_estimate_rms_whole_body_m[0]),
+        "zmp_estimate_rms_whole_body_measured_m": mean(&|o: &KickOutcome| o.zmp_estimate_rms_whole_body_m[1]),
         "model_angle_rms_deg": model_angle_rms_deg(&outcomes),
         "balance": !a.no_balance,
         "dmp": a.dmp,

@@ -387,3 +387,46 @@ fn the_strike_step_ends_when_the_kicked_ball_moves_away_from_the_foot() {
         cycles.len()
     );
 }
+
+#[test]
+fn whole_body_shadow_estimates_track_the_contact_zmp_closer_than_the_cart_table_ones() {
+    // the cart-table model leaves out the legs' momentum about the COM, which the swing and the
+    // strike change fast; over 30 kicks per leg the whole-body estimate is 26–38 % closer
+    // (README). One kick per leg, a 15 % margin each: the bound fails if the whole-body shadows
+    // are no better, and leaves room for one kick's spread
+    let cfg = WorldConfig::embedded();
+    let mut w = World::new(&cfg).unwrap();
+    let kin = Kinematics::new(w.description()).unwrap();
+    let settings = KickSettings {
+        compare_estimators: true,
+        ..KickSettings::for_world(&cfg)
+    };
+    for side in [Side::Right, Side::Left] {
+        place_ball(&mut w, side, 0, 0.0);
+        let o = run_kick(
+            &mut w,
+            &kin,
+            &forward_kick(),
+            side,
+            settings.clone(),
+            3.0,
+            None,
+        )
+        .unwrap();
+        assert_up_and_hit(&o, side, 0.0);
+        let cart = [o.zmp_estimate_rms_model_m, o.zmp_estimate_rms_measured_m];
+        for (who, (wb, ct)) in ["motor model", "measured"]
+            .iter()
+            .zip(o.zmp_estimate_rms_whole_body_m.iter().zip(cart))
+        {
+            assert!(
+                wb.is_finite() && ct.is_finite(),
+                "{side:?} {who}: {wb} / {ct}"
+            );
+            assert!(
+                *wb < 0.85 * ct,
+                "{side:?} {who}: whole-body {wb} m, cart-table {ct} m"
+            );
+        }
+    }
+}

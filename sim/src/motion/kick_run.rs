@@ -67,6 +67,10 @@ pub struct KickOutcome {
     /// RMS horizontal error of the shadow estimators' COM against the simulated COM while on
     /// one foot (model, measured), m.
     pub com_estimate_rms_m: [f64; 2],
+    /// The same ZMP errors for a second pair of shadows with the whole-body model
+    /// (`ZmpEstimatorConfig::whole_body`; model, measured), m: a comparison in which neither
+    /// shadow closes the balance loop whatever the engine balances with.
+    pub zmp_estimate_rms_whole_body_m: [f64; 2],
     /// RMS difference of the shadow motor model's leg angles from the true angles while on one
     /// foot, by joint name, rad (empty unless the settings ask to compare estimators): where the
     /// model departs from the simulated motors.
@@ -133,16 +137,26 @@ pub fn run_kick(
         } else {
             settings.motors.clone()
         };
-        let with = |model: bool| ZmpEstimatorConfig {
-            use_motor_model: model,
-            ..settings.estimator.clone()
+        let with = |model: bool, whole_body: bool| {
+            let mut c = ZmpEstimatorConfig {
+                use_motor_model: model,
+                ..settings.estimator.clone()
+            };
+            if whole_body {
+                c.whole_body = true;
+                c.com_accel_from_kinematics = false;
+                c.com_accel_imu_plus_relative = false;
+            }
+            c
         };
         [
-            ZmpEstimator::new(with(true), motors, &q0),
-            ZmpEstimator::new(with(false), BTreeMap::new(), &q0),
+            ZmpEstimator::new(with(true, false), motors.clone(), &q0),
+            ZmpEstimator::new(with(false, false), BTreeMap::new(), &q0),
+            ZmpEstimator::new(with(true, true), motors, &q0),
+            ZmpEstimator::new(with(false, true), BTreeMap::new(), &q0),
         ]
     });
-    let (mut sq_shadow, mut sq_com) = ([0.0f64; 2], [0.0f64; 2]);
+    let (mut sq_shadow, mut sq_com) = ([0.0f64; 4], [0.0f64; 4]);
     let mut engine = KickEngine::new(kin, traj, kick, &stand, &q0, settings)?;
     let mut cycles: Vec<CycleCost> = Vec::new();
     let mut min_margin = f64::INFINITY;
@@ -371,6 +385,7 @@ pub fn run_kick(
         zmp_estimate_rms_model_m: shadow_rms(sq_shadow[0]),
         zmp_estimate_rms_measured_m: shadow_rms(sq_shadow[1]),
         com_estimate_rms_m: [shadow_rms(sq_com[0]), shadow_rms(sq_com[1])],
+        zmp_estimate_rms_whole_body_m: [shadow_rms(sq_shadow[2]), shadow_rms(sq_shadow[3])],
         model_angle_rms_rad: if shadows.is_some() && nsq > 0 {
             crate::joints::Joint::LEGS
                 .iter()
