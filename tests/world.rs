@@ -1,6 +1,7 @@
 //! Integration tests of the simulated NAO (issue: robot, delayed actuators, ball, turf, world).
 
 use nalgebra::{Point3, Vector3};
+use nao_kick_sim::balance::zmp::momentum_zmp;
 use nao_kick_sim::config::{ConfigSource, ModelKind, DEFAULT_WORLD_TOML};
 use nao_kick_sim::scenarios::{roll_ball, run_stand, run_swing};
 use nao_kick_sim::trace::Trace;
@@ -540,26 +541,6 @@ fn under_load_a_joint_held_by_dry_friction_stays_where_it_stopped() {
     );
 }
 
-/// The whole-body ZMP from every link's momentum (linear and angular), on the plane at height
-/// `ground_z`, world frame; `dt` is the time between the two snapshots.
-fn momentum_zmp(
-    before: &[nao_kick_sim::world::LinkMomentum],
-    after: &[nao_kick_sim::world::LinkMomentum],
-    dt: f64,
-    gravity: f64,
-    ground_z: f64,
-) -> (f64, f64) {
-    let (mut fz, mut mx, mut my) = (0.0, 0.0, 0.0);
-    for (a, b) in after.iter().zip(before) {
-        let f = a.mass_kg * ((a.velocity - b.velocity) / dt + Vector3::new(0.0, 0.0, gravity));
-        let l_dot = (a.angular_momentum - b.angular_momentum) / dt;
-        fz += f.z;
-        mx += a.com.x * f.z - (a.com.z - ground_z) * f.x - l_dot.y;
-        my += a.com.y * f.z - (a.com.z - ground_z) * f.y + l_dot.x;
-    }
-    (mx / fz, my / fz)
-}
-
 #[test]
 fn link_momenta_of_a_squatting_robot_sum_to_its_com_motion_and_balance_at_the_soles_pressure_centre(
 ) {
@@ -609,8 +590,8 @@ fn link_momenta_of_a_squatting_robot_sum_to_its_com_motion_and_balance_at_the_so
             "the robot should stand on its soles"
         );
         cop /= f_sum;
-        let (zx, zy) = momentum_zmp(&links[k - 1], &links[k], dt, g, cop.z);
-        let e = ((zx - cop.x).powi(2) + (zy - cop.y).powi(2)).sqrt();
+        let z = momentum_zmp(&links[k - 1], &links[k], dt, g, cop.z);
+        let e = (z - cop.xy()).norm();
         sq_zmp += e * e;
         n += 1;
     }

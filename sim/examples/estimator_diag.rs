@@ -13,7 +13,9 @@
 //! file named by the `MOTORS` environment variable (e.g. configs/motors_sim.toml) replaces the
 //! shipped configs/motors.toml.
 use nalgebra::{Point3, Vector2};
-use nao_kick_sim::balance::zmp::{centre_of_pressure, ZmpEstimator, ZmpEstimatorConfig};
+use nao_kick_sim::balance::zmp::{
+    centre_of_pressure, momentum_zmp, ZmpEstimator, ZmpEstimatorConfig,
+};
 use nao_kick_sim::kinematics::{Kinematics, Side};
 use nao_kick_sim::motion::bezier::BezierKick;
 use nao_kick_sim::motion::kick_engine::{KickEngine, KickSettings};
@@ -152,6 +154,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Default::default(),
             &q0,
         );
+        // the paper's form (tilt term, IMU acceleration) from measured and model angles, for the
+        // split by phase
+        let meas_i = variants
+            .iter()
+            .position(|v| !v.model && v.tilt == 0.03 && !v.from_kinematics && v.accel == 0)
+            .unwrap();
+        let model_i = variants
+            .iter()
+            .position(|v| {
+                v.model
+                    && v.compliance == 0.0
+                    && v.tilt == 0.03
+                    && !v.from_kinematics
+                    && v.accel == 0
+            })
+            .unwrap();
         let plain = variants
             .iter()
             .position(|v| v.model && v.compliance == 0.0 && v.tilt == 0.0 && v.accel == 0)
@@ -187,18 +205,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let links = world.link_momenta();
             let sole_z = world.sole_poses()[si].translation.z;
             let full = prev_links.as_ref().map(|prev: &Vec<LinkMomentum>| {
-                let (mut fz, mut mx, mut my) = (0.0, 0.0, 0.0);
-                for (l, p) in links.iter().zip(prev) {
-                    let a = (l.velocity - p.velocity) / 0.01;
-                    let ld = (l.angular_momentum - p.angular_momentum) / 0.01;
-                    let f = l.mass_kg * (a + nalgebra::Vector3::new(0.0, 0.0, 9.81));
-                    let r = l.com;
-                    fz += f.z;
-                    mx += r.x * f.z - (r.z - sole_z) * f.x - ld.y;
-                    my += r.y * f.z - (r.z - sole_z) * f.y + ld.x;
-                }
-                let p = Point3::new(mx / fz, my / fz, sole_z);
-                (world.sole_poses()[si].inverse() * p).xy().coords
+                let p = momentum_zmp(prev, &links, 0.01, 9.81, sole_z);
+                (world.sole_poses()[si].inverse() * Point3::new(p.x, p.y, sole_z))
+                    .xy()
+                    .coords
             });
             prev_links = Some(links);
             // the truth at the instant of the readings: the end of the last control step
@@ -241,22 +251,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             if let (Some((zmp, _, _)), Some(c)) = (&truth, cart) {
                 sq_cart += (c - zmp).norm_squared();
                 n_cart += 1;
-                let plain_i = plain;
-                let meas_i = variants
-                    .iter()
-                    .position(|v| !v.model && v.tilt == 0.03 && !v.from_kinematics && v.accel == 0)
-                    .unwrap();
-                let model_i = variants
-                    .iter()
-                    .position(|v| {
-                        v.model
-                            && v.compliance == 0.0
-                            && v.tilt == 0.03
-                            && !v.from_kinematics
-                            && v.accel == 0
-                    })
-                    .unwrap();
-                let _ = plain_i;
                 cycles.push((
                     world.time(),
                     (c - zmp).norm_squared(),

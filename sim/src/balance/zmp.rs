@@ -185,6 +185,9 @@ impl ZmpEstimator {
                 self.angles[j.index()] = s.y;
             }
         }
+        if self.cfg.whole_body {
+            return self.whole_body_zmp(kin, support, torso_roll_pitch, torso_accel_world);
+        }
         let g = self.cfg.gravity_m_s2;
         // support frame: the support ankle, assumed flat on the ground
         let com_in_support = |q: &JointArray| {
@@ -192,9 +195,6 @@ impl ZmpEstimator {
             (ankle, ankle.inverse() * Point3::from(kin.com(q)))
         };
         let (mut ankle, mut c) = com_in_support(&self.angles);
-        if self.cfg.whole_body {
-            return self.whole_body_zmp(kin, support, torso_roll_pitch, torso_accel_world);
-        }
         if self.cfg.use_motor_model && self.params.values().any(|p| p.compliance_rad_per_nm != 0.0)
         {
             // the support leg's servos give way under the ground reaction, acting at the ZMP of
@@ -356,6 +356,29 @@ impl ZmpEstimator {
     }
 }
 
+/// The whole-body ZMP of the simulated robot from two snapshots of every link's momentum
+/// (`World::link_momenta`) `dt` apart: the point on the plane at height `ground_z` where the
+/// moment of gravity and of the links' inertial forces and angular-momentum change has no
+/// horizontal part (world frame, m). The exact counterpart of the cart-table estimate, to check
+/// it and the contact ZMP against.
+pub fn momentum_zmp(
+    before: &[crate::world::LinkMomentum],
+    after: &[crate::world::LinkMomentum],
+    dt: f64,
+    gravity: f64,
+    ground_z: f64,
+) -> Vector2<f64> {
+    let (mut fz, mut mx, mut my) = (0.0, 0.0, 0.0);
+    for (a, b) in after.iter().zip(before) {
+        let f = a.mass_kg * ((a.velocity - b.velocity) / dt + Vector3::new(0.0, 0.0, gravity));
+        let l_dot = (a.angular_momentum - b.angular_momentum) / dt;
+        fz += f.z;
+        mx += a.com.x * f.z - (a.com.z - ground_z) * f.x - l_dot.y;
+        my += a.com.y * f.z - (a.com.z - ground_z) * f.y + l_dot.x;
+    }
+    Vector2::new(mx / fz, my / fz)
+}
+
 /// Height of the ankle axes above the sole, m (the COM height above the ground is c_z + this).
 pub fn kin_foot_height() -> f64 {
     0.04519
@@ -497,6 +520,17 @@ mod tests {
         e
     }
 
+    /// The torso's (roll, pitch) over the flat left sole in the test pose: what an IMU reports
+    /// when the robot stands in it.
+    fn lean() -> (f64, f64) {
+        let (r, p, _) = kin()
+            .ankle_pose(&pose(), Side::Left)
+            .inverse()
+            .rotation
+            .euler_angles();
+        (r, p)
+    }
+
     /// A still torso (no IMU acceleration, upright) over the left foot while the right hip pitch
     /// accelerates forward (NAO: more negative) at a constant 50 rad/s² for four cycles, with
     /// the measured angles and no tilt term.
@@ -533,12 +567,7 @@ mod tests {
     fn with_the_expected_orientation_from_kinematics_a_tilt_the_angles_explain_moves_nothing() {
         // the pose leans the torso forward over the flat sole (ankle −0.35 ≠ −0.4): an IMU that
         // reports that lean is what the angles predict, so the tilt term must vanish
-        let (k, q) = (kin(), pose());
-        let (r, p, _) = k
-            .ankle_pose(&q, Side::Left)
-            .inverse()
-            .rotation
-            .euler_angles();
+        let (r, p) = lean();
         assert!(p.abs() > 0.03, "the pose should lean: pitch {p}");
         let measured = |fk: bool, gain: f64| ZmpEstimatorConfig {
             use_motor_model: false,
@@ -633,12 +662,7 @@ mod tests {
     fn whole_body_zmp_of_a_still_robot_lies_under_the_com_of_the_cart_table_model() {
         // an IMU that reports the lean the angles imply over the flat sole: the whole-body
         // geometry is the cart-table's, and with nothing accelerating the ZMP is under the COM
-        let (k, q) = (kin(), pose());
-        let (r, p, _) = k
-            .ankle_pose(&q, Side::Left)
-            .inverse()
-            .rotation
-            .euler_angles();
+        let (r, p) = lean();
         let cfg = |whole_body: bool| ZmpEstimatorConfig {
             use_motor_model: false,
             tilt_gain_m_per_rad: [0.0, 0.0],
