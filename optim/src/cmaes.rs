@@ -1,23 +1,23 @@
 //! CMA-ES with pycma's current default parameters, as an ask/tell state machine.
 //!
 //! Sources of the equations (N. Hansen, "The CMA Evolution Strategy: A Tutorial",
-//! arXiv:1604.00772, 2016, referred to as [T]; and pycma 4.x, `cma/evolution_strategy.py`, [P]):
+//! arXiv:1604.00772, 2016, referred to as \[T\]; and pycma 4.x, `cma/evolution_strategy.py`, \[P\]):
 //!
-//! - λ = 4 + ⌊3 ln n⌋, μ = ⌊λ/2⌋, w'_i = ln((λ+1)/2) − ln i, i = 1..λ  ([T] eq. 48–49).
+//! - λ = 4 + ⌊3 ln n⌋, μ = ⌊λ/2⌋, w'_i = ln((λ+1)/2) − ln i, i = 1..λ  (\[T\] eq. 48–49).
 //! - Positive weights normalised to sum 1, μ_eff = (Σw⁺)²/Σ(w⁺)²; negative weights (active CMA)
-//!   scaled by min(1 + c1/c_μ, 1 + 2μ⁻_eff/(μ_eff + 2), (1 − c1 − c_μ)/(n c_μ)) / Σ|w⁻|  ([T] eq. 50–53).
-//! - c_c = (4 + μ_eff/n)/(n + 4 + 2μ_eff/n)  ([T] eq. 56).
-//! - c1 = 2/((n + 1.3)² + μ_eff) · min(1, λ/6)  ([T] eq. 57, the factor from [P]).
-//! - c_μ = min(1 − c1, 2(0.25 + μ_eff + 1/μ_eff − 2)/((n + 2)² + μ_eff))  ([P]; [T] eq. 58 has
+//!   scaled by min(1 + c1/c_μ, 1 + 2μ⁻_eff/(μ_eff + 2), (1 − c1 − c_μ)/(n c_μ)) / Σ|w⁻|  (\[T\] eq. 50–53).
+//! - c_c = (4 + μ_eff/n)/(n + 4 + 2μ_eff/n)  (\[T\] eq. 56).
+//! - c1 = 2/((n + 1.3)² + μ_eff) · min(1, λ/6)  (\[T\] eq. 57, the factor from \[P\]).
+//! - c_μ = min(1 − c1, 2(0.25 + μ_eff + 1/μ_eff − 2)/((n + 2)² + μ_eff))  (\[P\]; \[T\] eq. 58 has
 //!   μ_eff − 2 + 1/μ_eff).
-//! - c_σ = (μ_eff + 2)/(n + μ_eff + 3)  ([P]; [T] eq. 55 has n + μ_eff + 5).
-//! - d_σ = 1 + 2 max(0, √((μ_eff − 1)/(n + 1)) − 1) + c_σ  ([T] eq. 55).
-//! - h_σ = 1 iff ‖p_σ‖²/(1 − (1 − c_σ)^{2(g+1)})/n < 2 + 4/(n + 1)  ([P]).
-//! - Mean, paths and covariance ([T] eq. 41–47, with w°_i = w_i · n/‖C^{-1/2} y_i‖² for w_i < 0):
+//! - c_σ = (μ_eff + 2)/(n + μ_eff + 3)  (\[P\]; \[T\] eq. 55 has n + μ_eff + 5).
+//! - d_σ = 1 + 2 max(0, √((μ_eff − 1)/(n + 1)) − 1) + c_σ  (\[T\] eq. 55).
+//! - h_σ = 1 iff ‖p_σ‖²/(1 − (1 − c_σ)^{2(g+1)})/n < 2 + 4/(n + 1)  (\[P\]).
+//! - Mean, paths and covariance (\[T\] eq. 41–47, with w°_i = w_i · n/‖C^{-1/2} y_i‖² for w_i < 0):
 //!   C ← (1 + c1 δ(h_σ) − c1 − c_μ Σw) C + c1 p_c p_cᵀ + c_μ Σ w°_i y_i y_iᵀ.
-//! - σ ← σ · exp(clip((c_σ/d_σ)(‖p_σ‖/E‖N(0, I)‖ − 1), −1, 1))  ([T] eq. 44, the clip from [P]).
+//! - σ ← σ · exp(clip((c_σ/d_σ)(‖p_σ‖/E‖N(0, I)‖ − 1), −1, 1))  (\[T\] eq. 44, the clip from \[P\]).
 //! - The eigendecomposition of C is lazy: redone once 1/((c1 + c_μ) n 10) iterations have passed
-//!   since the last one ([T] B.2, pycma's `lazy_update_gap` of its `GaussFullSampler`), times
+//!   since the last one (\[T\] B.2, pycma's `lazy_update_gap` of its `GaussFullSampler`), times
 //!   `CmaOptions::eigen_gap_factor` (1 by default). A larger factor is cheaper for large n but
 //!   changes the search: with 5× the gap, 8 of 60 Rosenbrock-10D runs end in the local optimum
 //!   instead of 1 of 60 (pycma: 1 of 60).
@@ -30,7 +30,7 @@
 //!   piecewise quadratic/linear map (see [`BoxTransform`]).
 //!
 //! NaN objective values follow [`NanPolicy`]: by default `tell` refuses them with an error.
-//! `ParamSet::Tutorial` gives [T]'s values for c_μ and c_σ (and no λ/6 factor on c1).
+//! `ParamSet::Tutorial` gives \[T\]'s values for c_μ and c_σ (and no λ/6 factor on c1).
 
 use crate::error::{OptimError, Result};
 use nalgebra::{DMatrix, DVector};

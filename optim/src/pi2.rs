@@ -12,7 +12,7 @@
 //! - projection of the exploration onto the active bases, M_i ε = g_i g_iᵀ ε/(g_iᵀ g_i) (R = I);
 //! - per-step update δθ_i = Σ_k P_{k,i} M_i ε_k;
 //! - time average weighted by the remaining steps and the activations,
-//!   δθ[j] = Σ_i (N − i) g_i[j] δθ_i[j] / Σ_i (N − i) g_i[j];
+//!   δθ\[j\] = Σ_i (N − i) g_i\[j\] δθ_i\[j\] / Σ_i (N − i) g_i\[j\];
 //! - θ ← θ + δθ, and the exploration is fixed or decays (Σ ← d²Σ) down to a floor.
 //!
 //! With one-hot activations and only a terminal cost this reduces exactly to PI^BB's mean update
@@ -130,7 +130,7 @@ impl Pi2 {
     }
 
     /// Updates from per-step costs (`costs[k][i]`, rollout k, step i; put a terminal cost in the
-    /// last step) and the basis activations of each step (`activations[i][j]`).
+    /// last step) and the basis activations of each step (`activations[i]\[j\]`).
     pub fn tell(&mut self, costs: &[Vec<f64>], activations: &[Vec<f64>]) -> Result<()> {
         let eps = self.pending.take().ok_or(OptimError::NoPendingAsk)?;
         let k_count = eps.len();
