@@ -650,6 +650,64 @@ fn source_name(s: bench::Source) -> &'static str {
     }
 }
 
+/// The benchmark's data sets that did not come out as expected, each with what was hidden and
+/// what was named; for the independent generator also each hidden joint's true time constant and
+/// damping (`plants.json`), which decide whether look-alike effects can be told apart.
+fn misses_section(md: &mut String, source: bench::Source, scores: &[(bool, CaseScore)], seed: u64) {
+    let misses: Vec<_> = scores.iter().filter(|(_, s)| !s.hit).collect();
+    if misses.is_empty() {
+        return;
+    }
+    md.push_str("\n| data set | hidden | named |\n|---|---|---|\n");
+    for (free, sc) in misses {
+        let plants = (source == bench::Source::Independent)
+            .then(|| bench::independent_case_at(sc.index, *free, seed).plants);
+        let hidden: Vec<String> = sc
+            .hidden
+            .iter()
+            .map(|h| {
+                let params: Vec<String> = h
+                    .params
+                    .iter()
+                    .map(|(k, v)| format!("{k} {v:.4}"))
+                    .collect();
+                let plant = plants
+                    .as_ref()
+                    .and_then(|ps| ps.iter().find(|p| p.joint == h.joint))
+                    .map(|p| format!("; true T {:.1} ms, D {:.2}", 1e3 * p.t_s, p.d))
+                    .unwrap_or_default();
+                format!(
+                    "{} on {} ({}{plant})",
+                    h.effect.name(),
+                    h.joint.name(),
+                    params.join(", ")
+                )
+            })
+            .collect();
+        let named: Vec<String> = sc
+            .found
+            .iter()
+            .map(|(e, js)| format!("{e} on {}", js.join(", ")))
+            .collect();
+        let _ = writeln!(
+            md,
+            "| {}{} | {} | {} |",
+            sc.index,
+            if *free { " (effect-free)" } else { "" },
+            if hidden.is_empty() {
+                "nothing".to_string()
+            } else {
+                hidden.join("; ")
+            },
+            if named.is_empty() {
+                "nothing".to_string()
+            } else {
+                named.join("; ")
+            }
+        );
+    }
+}
+
 fn benchmark(
     cfg: &WorldConfig,
     source: bench::Source,
@@ -725,17 +783,25 @@ fn benchmark(
         };
         let worst_e = errs.iter().copied().fold(f64::NAN, f64::max);
         let worst_s = shrinks.iter().copied().fold(f64::NAN, f64::min);
+        // "—" where no data set has the effect (or none of its parameters was recovered)
+        let fmt = |v: f64, scale: f64, unit: &str| {
+            if v.is_nan() {
+                "—".to_string()
+            } else {
+                format!("{:.1}{unit}", scale * v)
+            }
+        };
         let _ = writeln!(
             md,
-            "| {} | {} | {}/{} | {:.1} % | {:.1} % | {:.1}× | {:.1}× |",
+            "| {} | {} | {}/{} | {} | {} | {} | {} |",
             e.name(),
             n_e,
             named,
             n_e,
-            100.0 * med(errs),
-            100.0 * worst_e,
-            med(shrinks),
-            worst_s
+            fmt(med(errs), 100.0, " %"),
+            fmt(worst_e, 100.0, " %"),
+            fmt(med(shrinks), 1.0, "×"),
+            fmt(worst_s, 1.0, "×")
         );
     }
     for (free, sc) in &scores {
@@ -756,6 +822,7 @@ fn benchmark(
         "\nData sets with effects: {}/{} exactly right (every hidden effect named on its joint, nothing else named). Effect-free data sets with a finding: {}/{}. Slowest analysis {:.1} s on {} threads.",
         all_hit.0, all_hit.1, fp, n_free, slow, opts.threads
     );
+    misses_section(&mut md, source, &scores, opts.seed);
     println!("{md}");
     let js = serde_json::json!({
         "cases": scores.iter().map(|(free, s)| serde_json::json!({"effect_free": free, "score": s})).collect::<Vec<_>>(),
@@ -768,4 +835,71 @@ fn benchmark(
     )?;
     write_atomic(&out.join("benchmark.md"), md.as_bytes())?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A miss of the independent benchmark is listed with what was hidden, what was named and
+    /// the hidden joint's true damping, which decides whether friction can be told from play.
+    #[test]
+    fn the_benchmark_lists_each_miss_with_the_hidden_joints_true_damping() {
+        let case = bench::independent_case_at(15, false, 1);
+        let friction = case
+            .hidden
+            .iter()
+            .find(|h| h.effect == Effect::CoulombFriction)
+            .expect("set 15 hides dry friction");
+        let d = case
+            .plants
+            .iter()
+            .find(|p| p.joint == friction.joint)
+            .expect("plant of the hidden joint")
+            .d;
+        let miss = CaseScore {
+            index: 15,
+            hidden: case.hidden.clone(),
+            found: vec![("backlash".into(), vec![friction.joint.name().into()])],
+            hit: false,
+            param_error: vec![None; case.hidden.len()],
+            shrink: 1.0,
+            analyse_s: 0.0,
+        };
+        let right = CaseScore {
+            index: 0,
+            hit: true,
+            ..miss.clone()
+        };
+        let mut md = String::new();
+        misses_section(
+            &mut md,
+            bench::Source::Independent,
+            &[(false, right), (false, miss)],
+            1,
+        );
+        let rows: Vec<&str> = md
+            .lines()
+            .filter(|l| {
+                l.strip_prefix("| ")
+                    .is_some_and(|r| r.starts_with(|c: char| c.is_ascii_digit()))
+            })
+            .collect();
+        assert_eq!(rows.len(), 1, "only the miss is listed: {md}");
+        let row = rows[0];
+        assert!(row.starts_with("| 15 |"), "{row}");
+        assert!(
+            row.contains(&format!("coulomb_friction on {}", friction.joint.name())),
+            "{row}"
+        );
+        assert!(row.contains(&format!("D {d:.2}")), "{row}");
+        assert!(
+            row.ends_with(&format!("backlash on {} |", friction.joint.name())),
+            "{row}"
+        );
+        // a data set that came out as expected adds nothing
+        let mut none = String::new();
+        misses_section(&mut none, bench::Source::Simulator, &[], 1);
+        assert!(none.is_empty());
+    }
 }
