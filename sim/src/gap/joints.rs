@@ -1360,6 +1360,29 @@ fn search_joint(
     }
 }
 
+/// Step overshoot of a second-order lag with damping `d` (0 from d = 1 on).
+fn step_overshoot(d: f64) -> f64 {
+    if d >= 1.0 {
+        0.0
+    } else {
+        (-std::f64::consts::PI * d / (1.0 - d * d).sqrt()).exp()
+    }
+}
+
+/// For play against dry friction (both leave a stick band of the same width): how far the two
+/// can be told apart, which is by how much a step overshoots.
+fn stick_band_note(found: Effect, other: Effect, d: f64) -> String {
+    let pair = [found, other];
+    if !(pair.contains(&Effect::Backlash) && pair.contains(&Effect::CoulombFriction)) {
+        return String::new();
+    }
+    format!(
+        " (the two part only where a step overshoots and the joint stops at the peak or rings \
+         back; with the fitted D = {d:.2} a step overshoots by {:.1} %)",
+        100.0 * step_overshoot(d)
+    )
+}
+
 fn main_param(p: &[(&'static str, f64)], eff: Effect) -> f64 {
     match eff {
         // the limited direction is the informative one
@@ -1491,18 +1514,20 @@ fn assemble(
                 ),
                 (Some((e, mine, other)), _, _) => format!(
                     "; {} fits nearly as well, so each was replayed on the model's robot: \
-                     held-out {:.3}° with {} against {:.3}° with {}",
+                     held-out {:.3}° with {} against {:.3}° with {}{}",
                     e.name(),
                     mine,
                     st.effect.name(),
                     other,
-                    e.name()
+                    e.name(),
+                    stick_band_note(st.effect, e, st.model.motor.d)
                 ),
                 (None, Some((e, r)), None) => format!(
-                    "; {} fits nearly as well (held-out ratio {:.2} vs {:.2})",
+                    "; {} fits nearly as well (held-out ratio {:.2} vs {:.2}){}",
                     e.name(),
                     r,
-                    (st.heldout_sse_after / st.heldout_sse_before.max(1e-300)).sqrt()
+                    (st.heldout_sse_after / st.heldout_sse_before.max(1e-300)).sqrt(),
+                    stick_band_note(st.effect, e, st.model.motor.d)
                 ),
                 (None, None, None) => String::new(),
             },
@@ -1631,6 +1656,25 @@ mod tests {
     use super::*;
     use crate::gap::independent::{independent_case, record_independent};
     use std::sync::Mutex;
+
+    #[test]
+    fn play_against_friction_is_judged_by_the_overshoot_of_the_fitted_lag() {
+        // a critically damped lag does not overshoot: nothing in a step tells play from friction
+        assert_eq!(step_overshoot(1.0), 0.0);
+        // D = 0.5: the textbook 16.3 %
+        assert!((step_overshoot(0.5) - 0.163).abs() < 1e-3);
+        let note = stick_band_note(Effect::Backlash, Effect::CoulombFriction, 0.6);
+        assert!(
+            note.contains("D = 0.60") && note.contains("9.5 %"),
+            "{note}"
+        );
+        assert_eq!(
+            note,
+            stick_band_note(Effect::CoulombFriction, Effect::Backlash, 0.6)
+        );
+        // other look-alike pairs get no such note
+        assert!(stick_band_note(Effect::SensorOffset, Effect::Gain, 0.6).is_empty());
+    }
 
     #[test]
     fn a_candidate_is_told_each_test_it_failed_and_passes_only_when_none_failed() {
