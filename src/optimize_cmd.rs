@@ -273,6 +273,7 @@ pub fn run_job(config: Option<&Path>, out: &Path, resume: bool) -> Result<()> {
         target: None,
     };
     let ck = out.join("checkpoint.json");
+    #[allow(clippy::too_many_arguments)] // a local helper, called twice
     fn go<O: AskTell>(
         opt: &mut O,
         history: &mut Vec<GenerationRecord>,

@@ -501,7 +501,7 @@ pub fn place_robot(
         .expect("robot multibody");
     // zero velocities, then move joints to the angles
     mb.generalized_velocity_mut().fill(0.0);
-    let mut disp = vec![0.0 as Real; mb.ndofs()];
+    let mut disp = vec![0.0; mb.ndofs()];
     for j in Joint::ALL {
         if let (Some(id), Some(dof)) = (robot.joint_link[j.index()], robot.joint_dof[j.index()]) {
             let current = mb.link(id).expect("link").joint().coords()[3];

@@ -192,10 +192,12 @@ impl World {
         cfg.validate()?;
         let (text, file) = cfg.urdf_text()?;
         let desc = RobotDescription::parse(&text, &file, cfg)?;
-        let mut params = IntegrationParameters::default();
-        params.dt = cfg.physics.dt_s as Real;
-        params.num_solver_iterations = cfg.physics.substeps;
-        params.num_internal_stabilization_iterations = cfg.physics.stabilization_iterations;
+        let params = IntegrationParameters {
+            dt: cfg.physics.dt_s as Real,
+            num_solver_iterations: cfg.physics.substeps,
+            num_internal_stabilization_iterations: cfg.physics.stabilization_iterations,
+            ..IntegrationParameters::default()
+        };
         let mut sets = Sets {
             islands: IslandManager::new(),
             broad_phase: DefaultBroadPhase::default(),
@@ -465,7 +467,7 @@ impl World {
             return;
         }
         let mean = 0.5 * (ql + qr);
-        let mut disp = vec![0.0 as Real; mb.ndofs()];
+        let mut disp = vec![0.0; mb.ndofs()];
         disp[dl] = mean - ql;
         disp[dr] = mean - qr;
         mb.apply_displacements(&disp);

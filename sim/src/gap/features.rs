@@ -135,7 +135,7 @@ pub fn features(segs: &[Segment], res: &[Vec<f64>], dt: f64) -> Features {
 impl Features {
     /// The condition where the residual is largest relative to the whole, as words.
     pub fn summary(&self) -> String {
-        let mut parts = vec![
+        let mut parts = [
             (self.transient_deg, "after steps"),
             (self.reversal_deg, "at reversals"),
             (self.steady_deg, "at steady state"),

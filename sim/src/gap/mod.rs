@@ -13,7 +13,7 @@
 //!    the best one per joint only when it is significant on the training trials (BIC with the
 //!    sample count corrected for the residual's autocorrelation) *and* it shrinks the joint's
 //!    held-out error by a clear margin; repeat until nothing more helps;
-//! 4a. with the multibody term ([`multibody`]), replay the found effects on the model's robot and
+//!    then, with the multibody term ([`multibody`]), replay the found effects on the model's robot and
 //!    judge each joint again on the term of that robot: where two candidates explain a joint
 //!    nearly equally (play and dry friction), each is replayed and the one with the lower held-out
 //!    error stays; a candidate that passed the BIC test but shrank the held-out error to only

@@ -121,6 +121,9 @@ pub fn simulate_step_responses(
     Ok(rec)
 }
 
+/// One sine of a walking-like command: frequency (Hz), amplitude (rad), phase (rad).
+type Wave = (f64, f64, f64);
+
 /// A walking-like 5 s motion of all leg motors on the hung-up robot: sums of two sines per joint
 /// (0.6–2.1 Hz, 0.03–0.15 rad), different for every joint; the recording holds all leg joints.
 pub fn walking_like_commands(
@@ -130,7 +133,7 @@ pub fn walking_like_commands(
     seed: u64,
 ) -> Vec<JointArray> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let waves: Vec<(Joint, [(f64, f64, f64); 2])> = leg_motors()
+    let waves: Vec<(Joint, [Wave; 2])> = leg_motors()
         .into_iter()
         .map(|j| {
             let mut w = [(0.0, 0.0, 0.0); 2];
