@@ -91,6 +91,9 @@ impl ZmpEstimatorConfig {
     }
 }
 
+/// The control cycle the estimator is updated at (the robot's 100 Hz), s.
+const CYCLE_S: f64 = 0.01;
+
 /// Estimates the ZMP in the support foot's ankle frame projected to the ground.
 #[derive(Clone, Debug)]
 pub struct ZmpEstimator {
@@ -137,7 +140,7 @@ impl ZmpEstimator {
         let pending = params
             .iter()
             .map(|(j, p)| {
-                let lag = ((p.delay_s - 0.01).max(0.0) / 0.01).round() as usize;
+                let lag = ((p.delay_s - CYCLE_S).max(0.0) / CYCLE_S).round() as usize;
                 (*j, std::iter::repeat_n(q0[j.index()], lag).collect())
             })
             .collect();
@@ -181,7 +184,7 @@ impl ZmpEstimator {
                 q.push_back(command[j.index()]);
                 let u = q.pop_front().unwrap_or(command[j.index()]);
                 let s = self.states.get_mut(j).expect("same keys");
-                advance(p, s, u, 0.01, 0.001);
+                advance(p, s, u, CYCLE_S, 0.001);
                 self.angles[j.index()] = s.y;
             }
         }
@@ -195,8 +198,7 @@ impl ZmpEstimator {
             (ankle, ankle.inverse() * Point3::from(kin.com(q)))
         };
         let (mut ankle, mut c) = com_in_support(&self.angles);
-        if self.cfg.use_motor_model && self.params.values().any(|p| p.compliance_rad_per_nm != 0.0)
-        {
+        if self.gives_way() {
             // the support leg's servos give way under the ground reaction, acting at the ZMP of
             // the uncorrected angles
             let k = (c.z + kin_foot_height()) / g;
@@ -217,7 +219,7 @@ impl ZmpEstimator {
         };
         let accel = if self.cfg.com_accel_from_kinematics {
             let a = if self.history.len() == 2 {
-                (c.coords - 2.0 * self.history[0] + self.history[1]) / (0.01 * 0.01)
+                (c.coords - 2.0 * self.history[0] + self.history[1]) / (CYCLE_S * CYCLE_S)
             } else {
                 Vector3::zeros()
             };
@@ -229,7 +231,8 @@ impl ZmpEstimator {
                 nalgebra::Rotation3::from_euler_angles(torso_roll_pitch.0, torso_roll_pitch.1, 0.0)
                     * kin.com(&self.angles);
             let rel = if self.relative_history.len() == 2 {
-                (r - 2.0 * self.relative_history[0] + self.relative_history[1]) / (0.01 * 0.01)
+                (r - 2.0 * self.relative_history[0] + self.relative_history[1])
+                    / (CYCLE_S * CYCLE_S)
             } else {
                 Vector3::zeros()
             };
@@ -261,7 +264,7 @@ impl ZmpEstimator {
         torso_accel_world: &Vector3<f64>,
     ) -> Vector2<f64> {
         let g = self.cfg.gravity_m_s2;
-        let dt = 0.01;
+        let dt = CYCLE_S;
         let turn =
             nalgebra::Rotation3::from_euler_angles(torso_roll_pitch.0, torso_roll_pitch.1, 0.0);
         // link COMs, ankle and the sole's yaw, world-aligned axes from the torso origin
@@ -312,8 +315,7 @@ impl ZmpEstimator {
             (Vector3::new(c.x, c.y, com.z), zmp)
         };
         let (mut com, mut zmp) = solve(&positions, ankle, yaw);
-        if self.cfg.use_motor_model && self.params.values().any(|p| p.compliance_rad_per_nm != 0.0)
-        {
+        if self.gives_way() {
             // the support leg gives way under the ground reaction at this ZMP
             let point = Point3::new(zmp.x, zmp.y, -kin_foot_height());
             self.give_way(kin, support, point, torso_accel_world);
@@ -323,6 +325,11 @@ impl ZmpEstimator {
         self.com = com;
         self.zmp = zmp;
         self.zmp
+    }
+
+    /// Whether the motor model's support leg gives way under load (a joint with a compliance).
+    fn gives_way(&self) -> bool {
+        self.cfg.use_motor_model && self.params.values().any(|p| p.compliance_rad_per_nm != 0.0)
     }
 
     /// Lets the support leg's motor-model angles give way under the ground reaction: the whole
