@@ -55,9 +55,10 @@ pub struct Step {
     /// replayed on the robot before one is kept (`analyse`).
     #[serde(skip)]
     pub alternative: Option<(Effect, JointModel)>,
-    /// The runner-up and this effect each replayed on the model's robot: the other effect, and
-    /// the held-out RMSE (deg) with this effect and with the other.
-    pub replayed: Option<(Effect, f64, f64)>,
+    /// The runner-up and this effect each replayed on the model's robot: the other effect, the
+    /// held-out RMSE (deg) with this effect and with the other, and how far apart the two
+    /// models' predictions of the held-out readings are (RMS, deg).
+    pub replayed: Option<(Effect, f64, f64, f64)>,
     /// Judged on the simulated robot (`gap::replayfit`): the joint's fitted servo gains (kp, kd
     /// multiples) with the effect, and the held-out RMSE (deg) of the replayed joint without and
     /// with it.
@@ -519,6 +520,16 @@ pub fn analyse_with_progress(
                     (i, (m.clone(), dd.clone()))
                 })
                 .collect();
+            // the held-out predictions of each model an alternative trails, to tell how far apart
+            // the two models' readings are (residuals of the same readings: their difference is
+            // the difference of the predictions)
+            let kept_res: BTreeMap<usize, Vec<Vec<f64>>> = alts
+                .iter()
+                .map(|&i| {
+                    let (m, dd) = without(i);
+                    (i, residuals(m, &disc, &dd.test))
+                })
+                .collect();
             // (before the second looks, which may add a step after the one an alternative trails)
             for &i in &alts {
                 let dd = &d[i];
@@ -544,7 +555,9 @@ pub fn analyse_with_progress(
                 let (t1, n_test) = sse(&m1, &disc, &dd.test);
                 let n = dd.train.iter().map(|s| s.measured.len()).sum::<usize>();
                 let (kept, other) = (rmse_deg(test0, n_test), rmse_deg(t1, n_test));
-                last.replayed = Some((e, kept, other));
+                let apart =
+                    prediction_distance_deg(&kept_res[&i], &residuals(&m1, &disc, &dd.test));
+                last.replayed = Some((e, kept, other, apart));
                 // the one that explains the held-out trials better on its own robot stays
                 if t1 < test0 {
                     let before = last.heldout_sse_before;
@@ -552,7 +565,7 @@ pub fn analyse_with_progress(
                         last.effect,
                         (last.heldout_sse_after / before.max(1e-300)).sqrt(),
                     ));
-                    last.replayed = Some((last.effect, other, kept));
+                    last.replayed = Some((last.effect, other, kept, apart));
                     last.effect = e;
                     last.params = e.params_of(&m1);
                     last.heldout_sse_after = t1;
@@ -1378,9 +1391,36 @@ fn stick_band_note(found: Effect, other: Effect, d: f64) -> String {
     }
     format!(
         " (the two part only where a step overshoots and the joint stops at the peak or rings \
-         back; with the fitted D = {d:.2} a step overshoots by {:.1} %)",
+         back, or where a command turns back while the joint still moves; with the fitted \
+         D = {d:.2} a step overshoots by {:.1} %)",
         100.0 * step_overshoot(d)
     )
+}
+
+/// RMS distance (deg) between two models' predictions of the same readings, from their
+/// residuals (each segment's first sample, the start both share, left out as in `sse`).
+fn prediction_distance_deg(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
+    let (mut s, mut n) = (0.0, 0usize);
+    for (ra, rb) in a.iter().zip(b) {
+        for (x, y) in ra.iter().zip(rb).skip(1) {
+            s += (x - y).powi(2);
+            n += 1;
+        }
+    }
+    rmse_deg(s, n)
+}
+
+/// Whether two look-alike models can be told apart on the held-out commands: their predictions
+/// `apart` (deg RMS) against the error each leaves (`mine`, `other`).
+fn alike_note(apart: f64, mine: f64, other: f64) -> String {
+    if apart < mine.min(other) {
+        format!(
+            "their predictions are {apart:.3}° RMS apart, closer than either comes to the \
+             readings: the choice rests on less than the readings' own scatter"
+        )
+    } else {
+        format!("their predictions are {apart:.3}° RMS apart")
+    }
 }
 
 fn main_param(p: &[(&'static str, f64)], eff: Effect) -> f64 {
@@ -1512,14 +1552,15 @@ fn assemble(
                      (kp × {kp:.2}, kd × {kd:.2}): held-out {without:.3}° without it against \
                      {with:.3}° with it"
                 ),
-                (Some((e, mine, other)), _, _) => format!(
+                (Some((e, mine, other, apart)), _, _) => format!(
                     "; {} fits nearly as well, so each was replayed on the model's robot: \
-                     held-out {:.3}° with {} against {:.3}° with {}{}",
+                     held-out {:.3}° with {} against {:.3}° with {}; {}{}",
                     e.name(),
                     mine,
                     st.effect.name(),
                     other,
                     e.name(),
+                    alike_note(apart, mine, other),
                     stick_band_note(st.effect, e, st.model.motor.d)
                 ),
                 (None, Some((e, r)), None) => format!(
@@ -1656,6 +1697,25 @@ mod tests {
     use super::*;
     use crate::gap::independent::{independent_case, record_independent};
     use std::sync::Mutex;
+
+    #[test]
+    fn look_alikes_closer_to_each_other_than_to_the_readings_are_said_to_differ_under_the_scatter()
+    {
+        // two models 0.012° apart (RMS), each 0.05° from the readings: the difference between
+        // them is under the scatter
+        let a = vec![vec![0.0, 0.001, -0.001], vec![0.0, 0.0005]];
+        let b = vec![
+            vec![0.0, 0.001 + 0.02f64.to_radians(), -0.001],
+            vec![0.0, 0.0005],
+        ];
+        let apart = prediction_distance_deg(&a, &b);
+        // three samples compared (the starts left out), one of them 0.02° off
+        assert!((apart - 0.02 / 3f64.sqrt()).abs() < 1e-9, "{apart}");
+        assert!(alike_note(apart, 0.05, 0.06).contains("less than the readings' own scatter"));
+        // 0.2° apart with 0.05° errors: the data do tell them apart, and the note says no more
+        let far = alike_note(0.2, 0.05, 0.06);
+        assert!(!far.contains("scatter") && far.contains("0.200°"), "{far}");
+    }
 
     #[test]
     fn play_against_friction_is_judged_by_the_overshoot_of_the_fitted_lag() {
