@@ -40,6 +40,22 @@ impl Segment {
     }
 }
 
+/// [`Segment::predict`] for every segment of `segs`, run in lockstep
+/// ([`JointModel::predict_many`]).
+pub fn predict_all(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> Vec<Vec<f64>> {
+    let runs: Vec<(&[f64], f64)> = segs
+        .iter()
+        .map(|s| (s.command.as_slice(), s.measured[0]))
+        .collect();
+    let mut out = m.predict_many(disc, &runs);
+    for (p, seg) in out.iter_mut().zip(segs) {
+        for (p, e) in p.iter_mut().zip(&seg.multibody) {
+            *p += m.term_weight * e;
+        }
+    }
+    out
+}
+
 /// Range of a joint model's weight on the multibody term.
 pub const TERM_WEIGHT_RANGE: (f64, f64) = (0.0, 1.5);
 
@@ -48,8 +64,11 @@ pub const TERM_WEIGHT_RANGE: (f64, f64) = (0.0, 1.5);
 /// a term leave `m`'s weight as it is.
 pub fn profile_term_weight(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, f64) {
     let (mut rr, mut rc, mut cc) = (0.0, 0.0, 0.0);
-    for seg in segs {
-        let p = m.predict(disc, &seg.command, seg.measured[0]);
+    let runs: Vec<(&[f64], f64)> = segs
+        .iter()
+        .map(|s| (s.command.as_slice(), s.measured[0]))
+        .collect();
+    for (seg, p) in segs.iter().zip(m.predict_many(disc, &runs)) {
         for (i, (y, p)) in seg.measured.iter().zip(&p).enumerate().skip(1) {
             let r = y - p;
             let c = seg.multibody.get(i).copied().unwrap_or(0.0);
@@ -160,8 +179,7 @@ impl Effect {
 pub fn sse(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, usize) {
     let mut s = 0.0;
     let mut n = 0;
-    for seg in segs {
-        let p = seg.predict(m, disc);
+    for (seg, p) in segs.iter().zip(predict_all(m, disc, segs)) {
         for i in 1..p.len() {
             s += (p[i] - seg.measured[i]).powi(2);
         }
@@ -173,10 +191,8 @@ pub fn sse(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, usi
 /// Residuals (measured − predicted) per segment.
 pub fn residuals(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> Vec<Vec<f64>> {
     segs.iter()
-        .map(|seg| {
-            let p = seg.predict(m, disc);
-            seg.measured.iter().zip(&p).map(|(a, b)| a - b).collect()
-        })
+        .zip(predict_all(m, disc, segs))
+        .map(|(seg, p)| seg.measured.iter().zip(&p).map(|(a, b)| a - b).collect())
         .collect()
 }
 

@@ -50,6 +50,38 @@ impl JointModel {
     /// Predicted readings for commands sent at each tick, starting at rest with the reading
     /// `y0` (commands before tick 0 hold still).
     pub fn predict(&self, disc: &Discretisation, commands: &[f64], y0: f64) -> Vec<f64> {
+        self.predict_many(disc, &[(commands, y0)])
+            .pop()
+            .unwrap_or_default()
+    }
+
+    /// [`JointModel::predict`] for several command sequences at once, each with its starting
+    /// reading. The sequences run in lockstep, one substep of every sequence after another, so
+    /// that the processor overlaps their independent recurrences; each result is bit-identical
+    /// to its own `predict`.
+    ///
+    /// Where the processor has AVX2 the whole lockstep is compiled for it: 4 lanes per
+    /// instruction instead of SSE2's 2, with the same IEEE operations in the same order (no fused
+    /// multiply-add), so the same bits.
+    pub fn predict_many(&self, disc: &Discretisation, runs: &[(&[f64], f64)]) -> Vec<Vec<f64>> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the processor supports AVX2, checked on the line above
+                return unsafe { self.lockstep_avx2(disc, runs) };
+            }
+        }
+        self.lockstep(disc, runs)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn lockstep_avx2(&self, disc: &Discretisation, runs: &[(&[f64], f64)]) -> Vec<Vec<f64>> {
+        self.lockstep(disc, runs)
+    }
+
+    #[inline(always)]
+    fn lockstep(&self, disc: &Discretisation, runs: &[(&[f64], f64)]) -> Vec<Vec<f64>> {
         let e = &self.effects;
         let gain = e.gain.as_ref().filter(|g| g.enabled).map_or(1.0, |g| g.k);
         let (v_pos, v_neg) = e
@@ -91,108 +123,254 @@ impl JointModel {
                 r
             }
         };
-        if commands.is_empty() {
-            return Vec::new();
-        }
-        // the joint at rest: the reading minus the offset; the lag holds the command that keeps it
-        let q0 = y0 - offset;
-        let hold = if p.k * gain != 0.0 {
-            q0 / (p.k * gain)
-        } else {
-            0.0
-        };
         let transport = (self.delay_s() - disc.control_dt).max(0.0);
         let whole = (transport / disc.control_dt + 1e-9).floor() as isize;
         let frac = (transport / disc.control_dt - whole as f64).max(0.0);
-        let input = |k: isize| -> f64 {
+        // per sequence: the lag's state (angle y, x = T·ẏ), the play's output (the target the
+        // lag sees), the link behind play after the motor, and the command that holds it at rest
+        // (sequences that are empty have nothing to read and are left out of the lockstep)
+        let live: Vec<usize> = (0..runs.len()).filter(|&s| !runs[s].0.is_empty()).collect();
+        let q0: Vec<f64> = live.iter().map(|&s| runs[s].1 - offset).collect();
+        let mut st = Lanes {
+            y: q0.clone(),
+            x: vec![0.0; q0.len()],
+            target: q0.clone(),
+            link: q0.clone(),
+            // at rest: the reading minus the offset; the lag holds the command that keeps it
+            hold: q0
+                .iter()
+                .map(|&q| {
+                    if p.k * gain != 0.0 {
+                        q / (p.k * gain)
+                    } else {
+                        0.0
+                    }
+                })
+                .collect(),
+            u: vec![0.0; q0.len()],
+        };
+        let (t_s, inv_t, two_d, kg) = (p.t_s, 1.0 / p.t_s, 2.0 * p.d, p.k * gain);
+        // the rate limit's bounds, checked once as `f64::clamp` would check them
+        let (v_lo, v_hi) = (-v_neg, v_pos);
+        assert!(v_lo <= v_hi, "velocity limits {v_lo} > {v_hi}");
+        // explicit substeps stay accurate only while h ≪ T/D: a fast, heavily damped lag gets
+        // finer ones (else the scheme stalls and the "model" keeps its start offset)
+        let h_max = disc.substep.min(p.t_s / (4.0 * p.d.max(1.0)));
+        let step = Step {
+            t_s,
+            inv_t,
+            two_d,
+            v_lo,
+            v_hi,
+            friction,
+            half_play_out,
+            kg,
+            half_play,
+            h_max,
+        };
+        let run = |st: &mut Lanes, dt: f64| step.run(st, dt);
+        // the command of sequence `s` at tick k (before 0 its holding command; past its end its
+        // last one, which only pads a shorter sequence that is no longer read)
+        let input = |s: usize, hold: f64, k: isize| -> f64 {
+            let c = runs[s].0;
             if k < 0 {
                 hold
             } else {
-                commands[k as usize]
+                c[(k as usize).min(c.len() - 1)]
             }
         };
-        // state: angle y, x = T·ẏ, and the play's output (the target the lag sees)
-        let (mut y, mut x, mut target) = (q0, 0.0f64, q0);
-        let inv_t = 1.0 / p.t_s;
-        let run = |u: f64, dt: f64, y: &mut f64, x: &mut f64, tgt: &mut f64, lnk: &mut f64| {
-            if dt <= 0.0 {
-                return;
-            }
-            // gear play between motor and joint, as in the simulator: the target follows the
-            // (gained) command only once the play is taken up
-            let ku = p.k * gain * u;
-            if ku - *tgt > half_play {
-                *tgt = ku - half_play;
-            } else if *tgt - ku > half_play {
-                *tgt = ku + half_play;
-            }
-            // explicit substeps stay accurate only while h ≪ T/D: a fast, heavily damped lag
-            // gets finer ones (else the scheme stalls and the "model" keeps its start offset)
-            let h_max = disc.substep.min(p.t_s / (4.0 * p.d.max(1.0)));
-            let n = ((dt / h_max).ceil() as usize).max(1);
-            let h = dt / n as f64;
-            for _ in 0..n {
-                let drive = *tgt - *y;
-                if friction > 0.0 {
-                    if *x == 0.0 && drive.abs() <= friction {
-                        continue; // stuck
-                    }
-                    let dir = if *x != 0.0 {
-                        x.signum()
-                    } else {
-                        drive.signum()
-                    };
-                    let before = *x;
-                    *x += h * inv_t * (drive - friction * dir - 2.0 * p.d * *x);
-                    if before != 0.0 && x.signum() != before.signum() {
-                        *x = 0.0; // the motion stops; it restarts only past the threshold
-                        continue;
-                    }
-                } else {
-                    *x += h * inv_t * (drive - 2.0 * p.d * *x);
-                }
-                let v = (*x * inv_t).clamp(-v_neg, v_pos);
-                *x = v * p.t_s;
-                *y += h * v;
-                // play after the motor: the link is dragged by the motor's output and stays
-                // where it was left until the motor comes back across the play
-                if *y - *lnk > half_play_out {
-                    *lnk = *y - half_play_out;
-                } else if *lnk - *y > half_play_out {
-                    *lnk = *y + half_play_out;
-                }
+        let mut out: Vec<Vec<f64>> = runs.iter().map(|r| Vec::with_capacity(r.0.len())).collect();
+        for (&link, &s) in st.link.iter().zip(&live) {
+            out[s].push(read(link));
+        }
+        let ticks = runs.iter().map(|r| r.0.len()).max().unwrap_or(0);
+        let set_inputs = |st: &mut Lanes, k: isize| {
+            for ((u, &hold), &s) in st.u.iter_mut().zip(&st.hold).zip(&live) {
+                *u = input(s, hold, k);
             }
         };
-        let mut link = q0;
-        let mut out = Vec::with_capacity(commands.len());
-        out.push(read(link));
-        for i in 1..commands.len() as isize {
-            let a = input(i - 2 - whole);
-            let b = input(i - 1 - whole);
+        for i in 1..ticks as isize {
             if frac > 1e-9 {
-                run(
-                    a,
-                    frac * disc.control_dt,
-                    &mut y,
-                    &mut x,
-                    &mut target,
-                    &mut link,
-                );
-                run(
-                    b,
-                    (1.0 - frac) * disc.control_dt,
-                    &mut y,
-                    &mut x,
-                    &mut target,
-                    &mut link,
-                );
+                set_inputs(&mut st, i - 2 - whole);
+                run(&mut st, frac * disc.control_dt);
+                set_inputs(&mut st, i - 1 - whole);
+                run(&mut st, (1.0 - frac) * disc.control_dt);
             } else {
-                run(b, disc.control_dt, &mut y, &mut x, &mut target, &mut link);
+                set_inputs(&mut st, i - 1 - whole);
+                run(&mut st, disc.control_dt);
             }
-            out.push(read(link));
+            for (&link, &s) in st.link.iter().zip(&live) {
+                if (i as usize) < runs[s].0.len() {
+                    out[s].push(read(link));
+                }
+            }
         }
         out
     }
+}
+
+/// The constants of one substep of [`JointModel::predict_many`], as values, so that the lanes'
+/// loops keep them in registers.
+#[derive(Clone, Copy)]
+struct Step {
+    t_s: f64,
+    inv_t: f64,
+    two_d: f64,
+    v_lo: f64,
+    v_hi: f64,
+    friction: f64,
+    half_play_out: f64,
+    /// K times the gain on the command.
+    kg: f64,
+    /// Half the play before the servo, rad.
+    half_play: f64,
+    /// The longest substep, s.
+    h_max: f64,
+}
+
+impl Step {
+    /// The rate limit: `f64::clamp` after its check of the bounds (done once, by the caller).
+    #[inline(always)]
+    fn rate_limit(self, v: f64) -> f64 {
+        let mut v = v;
+        if v < self.v_lo {
+            v = self.v_lo;
+        }
+        if v > self.v_hi {
+            v = self.v_hi;
+        }
+        v
+    }
+
+    /// Play after the motor: the link is dragged by the motor's output and stays where it was
+    /// left until the motor comes back across the play.
+    #[inline(always)]
+    fn drag(self, y: f64, link: f64) -> f64 {
+        let half = self.half_play_out;
+        if y - link > half {
+            y - half
+        } else if link - y > half {
+            y + half
+        } else {
+            link
+        }
+    }
+
+    /// Every lane advances by `dt` under its own input `u`.
+    #[inline(always)]
+    fn run(self, st: &mut Lanes, dt: f64) {
+        if dt <= 0.0 {
+            return;
+        }
+        for (tgt, &u) in st.target.iter_mut().zip(&st.u) {
+            // gear play between motor and joint, as in the simulator: the target follows the
+            // (gained) command only once the play is taken up
+            let ku = self.kg * u;
+            if ku - *tgt > self.half_play {
+                *tgt = ku - self.half_play;
+            } else if *tgt - ku > self.half_play {
+                *tgt = ku + self.half_play;
+            }
+        }
+        let n = ((dt / self.h_max).ceil() as usize).max(1);
+        let h = dt / n as f64;
+        let hk = h * self.inv_t;
+        self.substeps(n, h, hk, st);
+    }
+
+    /// `n` substeps of `h` (`hk` = h/T) of every lane.
+    #[inline(always)]
+    fn substeps(self, n: usize, h: f64, hk: f64, st: &mut Lanes) {
+        if self.friction > 0.0 {
+            self.with_friction(n, h, hk, st)
+        } else {
+            self.free(n, h, hk, st)
+        }
+    }
+
+    /// The substeps without friction: no branch on a lane's
+    /// state, so that the lanes vectorise.
+    #[inline(always)]
+    fn free(self, n: usize, h: f64, hk: f64, st: &mut Lanes) {
+        let len = st.y.len();
+        let (y, x, link, tgt) = (
+            &mut st.y[..],
+            &mut st.x[..len],
+            &mut st.link[..len],
+            &st.target[..len],
+        );
+        for _ in 0..n {
+            for i in 0..len {
+                let drive = tgt[i] - y[i];
+                let xn = x[i] + hk * (drive - self.two_d * x[i]);
+                let v = self.rate_limit(xn * self.inv_t);
+                x[i] = v * self.t_s;
+                y[i] += h * v;
+                link[i] = self.drag(y[i], link[i]);
+            }
+        }
+    }
+
+    /// The same with dry friction: a joint at rest sticks while its drive is inside the
+    /// threshold; a moving one is braked against its motion, and stops when its speed reverses.
+    #[inline(always)]
+    fn with_friction(self, n: usize, h: f64, hk: f64, st: &mut Lanes) {
+        let len = st.y.len();
+        let (y, x, link, tgt) = (
+            &mut st.y[..],
+            &mut st.x[..len],
+            &mut st.link[..len],
+            &st.target[..len],
+        );
+        let friction = self.friction;
+        for _ in 0..n {
+            for i in 0..len {
+                let (xi, yi) = (x[i], y[i]);
+                let drive = tgt[i] - yi;
+                // at rest and inside the threshold: stuck
+                let stuck = (xi == 0.0) & (drive.abs() <= friction);
+                let dir = if xi != 0.0 {
+                    xi.signum()
+                } else {
+                    drive.signum()
+                };
+                let xn = xi + hk * (drive - friction * dir - self.two_d * xi);
+                // the speed reverses: the motion stops; it restarts only past the threshold
+                let stops = (xi != 0.0) & (xn.signum() != xi.signum());
+                let v = self.rate_limit(xn * self.inv_t);
+                let yn = yi + h * v;
+                // every lane computes every branch and keeps its own, so that the lanes vectorise
+                let moves = !(stuck | stops);
+                x[i] = if stuck {
+                    xi
+                } else if stops {
+                    0.0
+                } else {
+                    v * self.t_s
+                };
+                if moves {
+                    y[i] = yn;
+                    link[i] = self.drag(yn, link[i]);
+                }
+            }
+        }
+    }
+}
+
+/// The state of the sequences in [`JointModel::predict_many`], one entry per sequence.
+struct Lanes {
+    /// The lag's angle, rad.
+    y: Vec<f64>,
+    /// T·ẏ, rad.
+    x: Vec<f64>,
+    /// The play's output: the target the lag sees, rad.
+    target: Vec<f64>,
+    /// The link behind play after the motor, rad.
+    link: Vec<f64>,
+    /// The command that holds the joint at its starting reading.
+    hold: Vec<f64>,
+    /// The input of the current interval.
+    u: Vec<f64>,
 }
 
 #[cfg(test)]
@@ -355,6 +533,68 @@ mod tests {
             b[89],
             base[89]
         );
+    }
+
+    #[test]
+    fn sequences_run_in_lockstep_come_out_as_each_one_run_alone() {
+        // exact equality: the lanes share no state, and each does the same arithmetic in the
+        // same order as a run of its own; a shorter sequence is padded, an empty one skipped
+        let disc = Discretisation::default();
+        let mut long = steps();
+        long.extend(vec![0.05; 25]);
+        let short: Vec<f64> = steps()[..37].to_vec();
+        let m = JointModel {
+            effects: EffectSet {
+                coulomb_friction: Some(crate::effects::CoulombFriction {
+                    enabled: true,
+                    torque_nm: 0.0,
+                    threshold_rad: Some(0.008),
+                }),
+                backlash: Some(Backlash {
+                    enabled: true,
+                    width_rad: 0.01,
+                    after_motor: true,
+                }),
+                delay: Some(Delay {
+                    enabled: true,
+                    delay_s: 0.035,
+                    sensor_s: 0.0,
+                }),
+                ..Default::default()
+            },
+            ..JointModel::plain(motor())
+        };
+        let runs: Vec<(&[f64], f64)> =
+            vec![(&long, 0.1), (&[], 0.0), (&short, -0.05), (&long, 0.3)];
+        let many = m.predict_many(&disc, &runs);
+        assert_eq!(many.len(), 4);
+        for (r, got) in runs.iter().zip(&many) {
+            assert_eq!(got.len(), r.0.len());
+            assert_eq!(*got, m.predict(&disc, r.0, r.1));
+        }
+        assert_ne!(many[0], many[3], "different starts give different readings");
+        // and without friction, where the lanes take the branch-free (vectorised) substeps:
+        // play before the servo, a one-sided rate limit, a whole-tick dead time
+        let m = JointModel {
+            effects: EffectSet {
+                backlash: Some(Backlash {
+                    enabled: true,
+                    width_rad: 0.015,
+                    after_motor: false,
+                }),
+                velocity_limit: Some(VelocityLimit {
+                    enabled: true,
+                    v_pos_rad_s: 6.0,
+                    v_neg_rad_s: 1.5,
+                }),
+                ..Default::default()
+            },
+            ..JointModel::plain(motor())
+        };
+        let many = m.predict_many(&disc, &runs);
+        for (r, got) in runs.iter().zip(&many) {
+            assert_eq!(*got, m.predict(&disc, r.0, r.1));
+        }
     }
 
     #[test]
