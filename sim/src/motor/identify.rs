@@ -3,8 +3,9 @@
 //! skipped, and the prediction-error evaluation; plus the simulated-robot experiments that
 //! produce data in the recorded format.
 
+use super::chain::JointModel;
 use super::data::{Recording, Series, Trial};
-use super::model::{predict_ahead, simulate, Discretisation, MotorParams};
+use super::model::{predict_ahead, Discretisation, MotorParams};
 use crate::config::WorldConfig;
 use crate::error::{Result, SimError};
 use crate::joints::{Joint, JointArray};
@@ -278,9 +279,11 @@ fn weighted_cost(
     segments: &[(Vec<f64>, Vec<f64>)],
     skip: usize,
 ) -> f64 {
+    // every segment's response at once, in lockstep (the same readings as one `simulate` each)
+    let runs: Vec<(&[f64], f64)> = segments.iter().map(|(u, s)| (u.as_slice(), s[0])).collect();
+    let responses = JointModel::plain(*p).predict_many(disc, &runs);
     let mut j = 0.0;
-    for (u, s) in segments {
-        let m = simulate(p, disc, u, s[0]);
+    for ((_, s), m) in segments.iter().zip(&responses) {
         let mut w = 1.0;
         for i in 1..s.len() {
             let step_index = i - 1;
