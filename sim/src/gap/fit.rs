@@ -40,14 +40,17 @@ impl Segment {
     }
 }
 
+/// Each segment's commands and first reading, the input of [`JointModel::predict_many`].
+fn runs(segs: &[Segment]) -> Vec<(&[f64], f64)> {
+    segs.iter()
+        .map(|s| (s.command.as_slice(), s.measured[0]))
+        .collect()
+}
+
 /// [`Segment::predict`] for every segment of `segs`, run in lockstep
 /// ([`JointModel::predict_many`]).
 pub fn predict_all(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> Vec<Vec<f64>> {
-    let runs: Vec<(&[f64], f64)> = segs
-        .iter()
-        .map(|s| (s.command.as_slice(), s.measured[0]))
-        .collect();
-    let mut out = m.predict_many(disc, &runs);
+    let mut out = m.predict_many(disc, &runs(segs));
     for (p, seg) in out.iter_mut().zip(segs) {
         for (p, e) in p.iter_mut().zip(&seg.multibody) {
             *p += m.term_weight * e;
@@ -64,11 +67,7 @@ pub const TERM_WEIGHT_RANGE: (f64, f64) = (0.0, 1.5);
 /// a term leave `m`'s weight as it is.
 pub fn profile_term_weight(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, f64) {
     let (mut rr, mut rc, mut cc) = (0.0, 0.0, 0.0);
-    let runs: Vec<(&[f64], f64)> = segs
-        .iter()
-        .map(|s| (s.command.as_slice(), s.measured[0]))
-        .collect();
-    for (seg, p) in segs.iter().zip(m.predict_many(disc, &runs)) {
+    for (seg, p) in segs.iter().zip(m.predict_many(disc, &runs(segs))) {
         for (i, (y, p)) in seg.measured.iter().zip(&p).enumerate().skip(1) {
             let r = y - p;
             let c = seg.multibody.get(i).copied().unwrap_or(0.0);

@@ -168,7 +168,6 @@ impl JointModel {
             half_play,
             h_max,
         };
-        let run = |st: &mut Lanes, dt: f64| step.run(st, dt);
         // the command of sequence `s` at tick k (before 0 its holding command; past its end its
         // last one, which only pads a shorter sequence that is no longer read)
         let input = |s: usize, hold: f64, k: isize| -> f64 {
@@ -192,12 +191,12 @@ impl JointModel {
         for i in 1..ticks as isize {
             if frac > 1e-9 {
                 set_inputs(&mut st, i - 2 - whole);
-                run(&mut st, frac * disc.control_dt);
+                step.run(&mut st, frac * disc.control_dt);
                 set_inputs(&mut st, i - 1 - whole);
-                run(&mut st, (1.0 - frac) * disc.control_dt);
+                step.run(&mut st, (1.0 - frac) * disc.control_dt);
             } else {
                 set_inputs(&mut st, i - 1 - whole);
-                run(&mut st, disc.control_dt);
+                step.run(&mut st, disc.control_dt);
             }
             for (&link, &s) in st.link.iter().zip(&live) {
                 if (i as usize) < runs[s].0.len() {
@@ -292,13 +291,8 @@ impl Step {
     /// state, so that the lanes vectorise.
     #[inline(always)]
     fn free(self, n: usize, h: f64, hk: f64, st: &mut Lanes) {
-        let len = st.y.len();
-        let (y, x, link, tgt) = (
-            &mut st.y[..],
-            &mut st.x[..len],
-            &mut st.link[..len],
-            &st.target[..len],
-        );
+        let (y, x, link, tgt) = st.substep_slices();
+        let len = y.len();
         for _ in 0..n {
             for i in 0..len {
                 let drive = tgt[i] - y[i];
@@ -315,13 +309,8 @@ impl Step {
     /// threshold; a moving one is braked against its motion, and stops when its speed reverses.
     #[inline(always)]
     fn with_friction(self, n: usize, h: f64, hk: f64, st: &mut Lanes) {
-        let len = st.y.len();
-        let (y, x, link, tgt) = (
-            &mut st.y[..],
-            &mut st.x[..len],
-            &mut st.link[..len],
-            &st.target[..len],
-        );
+        let (y, x, link, tgt) = st.substep_slices();
+        let len = y.len();
         let friction = self.friction;
         for _ in 0..n {
             for i in 0..len {
@@ -371,6 +360,21 @@ struct Lanes {
     hold: Vec<f64>,
     /// The input of the current interval.
     u: Vec<f64>,
+}
+
+impl Lanes {
+    /// What a substep changes (y, x, link) and reads (target), cut to one length so that the
+    /// lanes' loops carry no bounds checks.
+    #[inline(always)]
+    fn substep_slices(&mut self) -> (&mut [f64], &mut [f64], &mut [f64], &[f64]) {
+        let len = self.y.len();
+        (
+            &mut self.y[..],
+            &mut self.x[..len],
+            &mut self.link[..len],
+            &self.target[..len],
+        )
+    }
 }
 
 #[cfg(test)]
