@@ -22,12 +22,12 @@
 use super::fit::{fit, FitSpec, Segment};
 use super::joints::JointData;
 use super::model::ModelFile;
-use super::synth::hung_trial;
+use super::synth::{hung_trial_while, TrueAngles as SynthTrueAngles};
 use crate::config::WorldConfig;
 use crate::error::Result;
 use crate::joints::Joint;
 use crate::motor::chain::JointModel;
-use crate::motor::data::Recording;
+use crate::motor::data::{Recording, Trial};
 use crate::motor::model::Discretisation;
 use crate::world::World;
 use rayon::prelude::*;
@@ -84,25 +84,52 @@ type TrueAngles = BTreeMap<(u64, Joint), Vec<f64>>;
 /// Replays `rec`'s commands on the hung-up robot of `cfg` as the recordings of
 /// `gap::synth` are made (joints the recording lacks hold the stand pose). Returns the readings
 /// (as a recording with the same trials and joints) and the true angles.
+///
+/// The trials run in parallel on the caller's rayon pool, each on a world of its thread: a trial
+/// starts from [`World::reset`], which restores the whole physical state, so it comes out the
+/// same to the bit whichever world and thread ran it, and in whatever order.
 pub fn replay(cfg: &WorldConfig, rec: &Recording) -> Result<(Recording, TrueAngles)> {
-    let mut world = World::new(cfg)?;
-    let stand = *world.stand_pose();
+    let done: Vec<(Trial, SynthTrueAngles)> = rec
+        .trials
+        .par_iter()
+        .map_init(
+            || None,
+            |world: &mut Option<World>, tr| {
+                let w = match world {
+                    Some(w) => w,
+                    None => world.insert(World::new(cfg)?),
+                };
+                Ok(replay_trial(w, tr, |_| true)?.expect("never stopped early"))
+            },
+        )
+        .collect::<Result<_>>()?;
     let mut out = Recording::default();
     let mut truth = TrueAngles::new();
-    for tr in &rec.trials {
-        world.reset(tr.id);
-        let mut cmds = vec![stand; tr.time.len()];
-        for (j, s) in &tr.joints {
-            for (c, v) in cmds.iter_mut().zip(&s.command) {
-                c[j.index()] = *v;
-            }
-        }
-        let joints: Vec<Joint> = tr.joints.keys().copied().collect();
-        let (t, q) = hung_trial(&mut world, tr.id, cmds, &joints)?;
+    for (tr, (t, q)) in rec.trials.iter().zip(done) {
         truth.extend(q.into_iter().map(|(j, v)| ((tr.id, j), v)));
         out.trials.push(t);
     }
     Ok((out, truth))
+}
+
+/// Replays one trial of a recording on `world` (reset to the trial's id first), as [`replay`]
+/// does for each in turn: its readings and the true angles of its joints. `go_on` is asked
+/// after each tick, as by [`hung_trial_while`]; None when it stopped the replay.
+pub fn replay_trial(
+    world: &mut World,
+    tr: &Trial,
+    go_on: impl FnMut(&SynthTrueAngles) -> bool,
+) -> Result<Option<(Trial, SynthTrueAngles)>> {
+    world.reset(tr.id);
+    let stand = *world.stand_pose();
+    let mut cmds = vec![stand; tr.time.len()];
+    for (j, s) in &tr.joints {
+        for (c, v) in cmds.iter_mut().zip(&s.command) {
+            c[j.index()] = *v;
+        }
+    }
+    let joints: Vec<Joint> = tr.joints.keys().copied().collect();
+    hung_trial_while(world, tr.id, cmds, &joints, go_on)
 }
 
 /// Calibrates T, D, V_max of each joint model on `data` (dead times as given).

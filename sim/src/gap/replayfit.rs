@@ -16,12 +16,14 @@
 //! the others keep the chain-model judgement.
 
 use super::fit::Effect;
-use super::multibody::replay;
+use super::multibody::replay_trial;
+use super::synth::TrueAngles as SynthTrueAngles;
 use crate::config::WorldConfig;
 use crate::effects::EffectSet;
 use crate::error::Result;
 use crate::joints::Joint;
 use crate::motor::data::Recording;
+use crate::world::World;
 use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -93,30 +95,48 @@ pub struct RobotFit {
     pub replays: usize,
 }
 
-/// SSE of `joint`'s simulated angle against its readings in `rec`, split by trial id.
+/// A sum of squared errors (rad²) and the samples in it.
+type Sse = (f64, usize);
+
+/// SSE of `joint`'s simulated angle against its readings in `rec`, split by trial id. With a
+/// `bound`, gives up (None) as soon as the ticks replayed so far sum to at least `bound`: the
+/// sum only grows tick by tick (floating-point addition of a non-negative term never lowers
+/// it), so the whole would be at least as large, and a search that keeps a point only when it
+/// beats `bound` decides as it would on the full sum. The terms are added in the same order
+/// either way, so a sum that is not cut short is the same to the bit.
 fn sse_of(
     cfg: &WorldConfig,
     rec: &Recording,
     joint: Joint,
     test_ids: &BTreeSet<u64>,
-) -> Result<((f64, usize), (f64, usize))> {
-    let (_, truth) = replay(cfg, rec)?;
+    bound: Option<f64>,
+) -> Result<Option<(Sse, Sse)>> {
+    let mut world = World::new(cfg)?;
     let (mut tr, mut te) = ((0.0, 0usize), (0.0, 0usize));
     for t in &rec.trials {
-        let (Some(s), Some(q)) = (t.joints.get(&joint), truth.get(&(t.id, joint))) else {
+        let Some(s) = t.joints.get(&joint) else {
+            // the joint is not in this trial: nothing of it to compare
             continue;
         };
-        let acc = if test_ids.contains(&t.id) {
-            &mut te
-        } else {
-            &mut tr
+        let in_test = test_ids.contains(&t.id);
+        // the other split's sum, which this trial does not change
+        let rest = if in_test { tr.0 } else { te.0 };
+        let acc = if in_test { &mut te } else { &mut tr };
+        let mut k = 0;
+        let go_on = |truth: &SynthTrueAngles| {
+            let q = truth.get(&joint).and_then(|v| v.last());
+            if let (Some(q), Some(m)) = (q, s.measured.get(k)) {
+                acc.0 += (q - m) * (q - m);
+                acc.1 += 1;
+            }
+            k += 1;
+            bound.is_none_or(|b| acc.0 + rest < b)
         };
-        for (q, m) in q.iter().zip(&s.measured) {
-            acc.0 += (q - m) * (q - m);
-            acc.1 += 1;
+        if replay_trial(&mut world, t, go_on)?.is_none() {
+            return Ok(None);
         }
     }
-    Ok((tr, te))
+    Ok(Some((tr, te)))
 }
 
 /// Fits `joint`'s servo gains on `robot` (and, with `candidate`, the parameter of that effect,
@@ -163,10 +183,12 @@ pub fn fit_on_robot(
         }
         c
     };
-    let cost = |x: &[f64]| -> Result<f64> {
-        Ok(sse_of(&cfg_at(x), &train_rec, joint, &BTreeSet::new())?
-            .0
-             .0)
+    // a point's training SSE; +∞ once it reaches `bound` (no better than the best so far)
+    let cost = |x: &[f64], bound: Option<f64>| -> Result<f64> {
+        Ok(
+            sse_of(&cfg_at(x), &train_rec, joint, &BTreeSet::new(), bound)?
+                .map_or(f64::INFINITY, |s| s.0 .0),
+        )
     };
     let (lp, ld) = (start.0.ln(), start.1.ln());
     let mut x: Vec<f64> = vec![0.5 * (lp + ld), 0.5 * (lp - ld)];
@@ -175,7 +197,7 @@ pub fn fit_on_robot(
         x.push(1.0);
         step.push(0.16);
     }
-    let mut best = cost(&x)?;
+    let mut best = cost(&x, None)?;
     let mut replays = 1;
     'search: while step.iter().any(|&s| s >= MIN_STEP) {
         for k in 0..x.len() {
@@ -191,7 +213,9 @@ pub fn fit_on_robot(
             let (mut up, mut down) = (x.clone(), x.clone());
             up[k] += step[k];
             down[k] -= step[k];
-            let (cu, cd) = rayon::join(|| cost(&up), || cost(&down));
+            // a point is kept only when it beats `best`, so each replay may stop once it
+            // cannot: the same decisions as on full sums
+            let (cu, cd) = rayon::join(|| cost(&up, Some(best)), || cost(&down, Some(best)));
             replays += 2;
             let (cu, cd) = (cu?, cd?);
             if cu < best && cu <= cd {
@@ -205,7 +229,8 @@ pub fn fit_on_robot(
             }
         }
     }
-    let (train, test) = sse_of(&cfg_at(&x), rec, joint, test_ids)?;
+    let (train, test) =
+        sse_of(&cfg_at(&x), rec, joint, test_ids, None)?.expect("no bound, so no early stop");
     Ok(Some(RobotFit {
         kp_scale: (x[0] + x[1]).exp(),
         kd_scale: (x[0] - x[1]).exp(),
@@ -252,6 +277,53 @@ mod tests {
         let held_out = (f.test.0 / f.test.1 as f64).sqrt().to_degrees();
         assert!(held_out < 0.05, "held-out {held_out}°");
         assert!(f.replays <= MAX_REPLAYS + 1);
+    }
+
+    #[test]
+    fn a_bounded_replay_gives_up_once_it_reaches_the_bound_and_otherwise_sums_as_a_full_replay() {
+        use crate::gap::multibody::replay;
+        use crate::gap::synth::{record, Case};
+        let base = WorldConfig::embedded();
+        let j = Joint::RKneePitch;
+        let case = Case {
+            world: base.clone(),
+            joints: vec![j, Joint::RHipPitch],
+            hidden: vec![],
+            trials: 3,
+            seconds: 0.8,
+            seed: 5,
+        };
+        let rec = record(&case).unwrap().as_written().unwrap();
+        // a robot that is not the one recorded, so that the sum is well above zero
+        let mut other = base.clone();
+        let mut g = base.gains_for(j).clone();
+        g.kp_nm_per_rad *= 0.7;
+        other.servo.joints.insert(j.name().to_string(), g);
+        let test: BTreeSet<u64> = [1].into();
+        let ((tr, ntr), (te, nte)) = sse_of(&other, &rec, j, &test, None).unwrap().unwrap();
+        // the same sums, in the same order, from a full replay
+        let (_, truth) = replay(&other, &rec).unwrap();
+        let (mut a, mut b) = (0.0, 0.0);
+        for t in &rec.trials {
+            let acc = if test.contains(&t.id) { &mut b } else { &mut a };
+            for (q, m) in truth[&(t.id, j)].iter().zip(&t.joints[&j].measured) {
+                *acc += (q - m) * (q - m);
+            }
+        }
+        assert_eq!((tr.to_bits(), te.to_bits()), (a.to_bits(), b.to_bits()));
+        assert_eq!(ntr + nte, 3 * rec.trials[0].time.len());
+        assert!(tr > 0.0 && te > 0.0);
+        // a bound the whole reaches, or that a part already does: given up
+        let total = tr + te;
+        for bound in [total, 0.5 * total, 1e-12] {
+            assert_eq!(sse_of(&other, &rec, j, &test, Some(bound)).unwrap(), None);
+        }
+        // a bound above the whole: the full sums, to the bit
+        let above = total * (1.0 + 1e-12);
+        assert_eq!(
+            sse_of(&other, &rec, j, &test, Some(above)).unwrap(),
+            Some(((tr, ntr), (te, nte)))
+        );
     }
 
     #[test]

@@ -126,9 +126,22 @@ pub type TrueAngles = std::collections::BTreeMap<Joint, Vec<f64>>;
 pub fn hung_trial(
     world: &mut World,
     id: u64,
-    mut cmds: Vec<JointArray>,
+    cmds: Vec<JointArray>,
     joints: &[Joint],
 ) -> Result<(Trial, TrueAngles)> {
+    let done = hung_trial_while(world, id, cmds, joints, |_| true)?;
+    Ok(done.expect("never stopped early"))
+}
+
+/// [`hung_trial`], asking `go_on` after each logged tick (given the true angles so far, by
+/// joint) whether to carry on: None when it said no.
+pub fn hung_trial_while(
+    world: &mut World,
+    id: u64,
+    mut cmds: Vec<JointArray>,
+    joints: &[Joint],
+    mut go_on: impl FnMut(&TrueAngles) -> bool,
+) -> Result<Option<(Trial, TrueAngles)>> {
     world.set_suspended(true);
     let dt = world.config().physics.control_dt_s;
     let (l, r) = (Joint::LHipYawPitch.index(), Joint::RHipYawPitch.index());
@@ -147,7 +160,7 @@ pub fn hung_trial(
     };
     let mut truth = TrueAngles::new();
     let Some(first) = cmds.first().copied() else {
-        return Ok((tr, truth));
+        return Ok(Some((tr, truth)));
     };
     for _ in 0..60 {
         world.control_step(&first)?;
@@ -164,9 +177,12 @@ pub fn hung_trial(
             s.measured.push(world.sensors().joint_angles[j.index()]);
             truth.entry(*j).or_default().push(q[j.index()]);
         }
+        if !go_on(&truth) {
+            return Ok(None);
+        }
         world.control_step(c)?;
     }
-    Ok((tr, truth))
+    Ok(Some((tr, truth)))
 }
 
 /// Switches `h` on in a world config (on top of the joint's own effects).
