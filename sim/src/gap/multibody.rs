@@ -85,9 +85,10 @@ type TrueAngles = BTreeMap<(u64, Joint), Vec<f64>>;
 /// `gap::synth` are made (joints the recording lacks hold the stand pose). Returns the readings
 /// (as a recording with the same trials and joints) and the true angles.
 ///
-/// The trials run in parallel on the caller's rayon pool, each on a world of its thread: a trial
-/// starts from [`World::reset`], which restores the whole physical state, so it comes out the
-/// same to the bit whichever world and thread ran it, and in whatever order.
+/// The trials run in parallel on the caller's rayon pool, on a world built for each batch of
+/// trials rayon hands a thread (a few per replay, 5 ms each against about a second per trial): a
+/// trial starts from [`World::reset`], which restores the whole physical state, so it comes out
+/// the same to the bit whichever world and thread ran it, and in whatever order.
 pub fn replay(cfg: &WorldConfig, rec: &Recording) -> Result<(Recording, TrueAngles)> {
     let done: Vec<(Trial, SynthTrueAngles)> = rec
         .trials
