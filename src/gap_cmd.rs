@@ -725,6 +725,8 @@ fn benchmark(
         indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} data sets  {msg}  ETA {eta}")
             .expect("template"),
     );
+    // where stderr is not a terminal the bar is hidden: a line per data set instead
+    let mut lines = bar.is_hidden().then(crate::optim_cmd::LineClock::new);
     let mut scores: Vec<(bool, CaseScore)> = vec![];
     let mut hits = 0;
     for k in 0..total {
@@ -734,6 +736,23 @@ fn benchmark(
         // (for an effect-free set, "hit" means nothing was named)
         if sc.hit {
             hits += 1;
+        }
+        if let Some(clock) = lines.as_mut() {
+            clock.line(
+                &format!(
+                    "data set {}/{total} ({}{idx}): {} in {:.1} s; {hits}/{} as expected",
+                    k + 1,
+                    if free { "effect-free " } else { "" },
+                    if sc.hit {
+                        "as expected"
+                    } else {
+                        "not as expected"
+                    },
+                    sc.analyse_s,
+                    k + 1
+                ),
+                true,
+            );
         }
         bar.set_message(format!("{hits}/{} as expected", k + 1));
         bar.inc(1);

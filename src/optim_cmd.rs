@@ -179,6 +179,49 @@ fn ask_tell_us(dim: usize, gap_factor: f64, decomposition: Decomposition) -> Res
 /// A progress bar over evaluations with the best value so far (stderr; hidden when not a terminal).
 pub struct ProgressObserver {
     bar: indicatif::ProgressBar,
+    /// Where stderr is not a terminal (a log file, CI) the bar is hidden: a line is printed
+    /// instead, at most every [`LINE_EVERY_S`] and at the end of the budget.
+    lines: Option<LineClock>,
+    /// The latest line `lines` held back.
+    held: Option<String>,
+}
+
+/// Seconds between two progress lines when stderr is not a terminal.
+pub const LINE_EVERY_S: f64 = 10.0;
+
+/// When the last progress line went out, and when the work started.
+pub struct LineClock {
+    start: Instant,
+    last: Option<Instant>,
+}
+
+impl LineClock {
+    /// A clock started now.
+    pub fn new() -> Self {
+        LineClock {
+            start: Instant::now(),
+            last: None,
+        }
+    }
+
+    /// Prints `[elapsed] text` on stderr if this is the first line, `last` is true, or
+    /// [`LINE_EVERY_S`] have passed since the previous line. Says whether it printed.
+    pub fn line(&mut self, text: &str, last: bool) -> bool {
+        let due = self
+            .last
+            .is_none_or(|t| t.elapsed().as_secs_f64() >= LINE_EVERY_S);
+        if due || last {
+            eprintln!("[{:7.1} s] {text}", self.start.elapsed().as_secs_f64());
+            self.last = Some(Instant::now());
+        }
+        due || last
+    }
+}
+
+impl Default for LineClock {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl ProgressObserver {
@@ -192,11 +235,22 @@ impl ProgressObserver {
             .expect("valid template")
             .progress_chars("=> "),
         );
-        ProgressObserver { bar }
+        let lines = bar.is_hidden().then(LineClock::new);
+        ProgressObserver {
+            bar,
+            lines,
+            held: None,
+        }
     }
 
-    /// Moves the bar to `evaluations` with `message` beside it.
-    pub fn show(&self, evaluations: u64, message: String) {
+    /// Moves the bar to `evaluations` with `message` beside it (or prints a line: see `lines`).
+    pub fn show(&mut self, evaluations: u64, message: String) {
+        if let Some(clock) = self.lines.as_mut() {
+            let total = self.bar.length().unwrap_or(0);
+            let text = format!("{evaluations}/{total} evals  {message}");
+            // a line held back is printed when the run ends (Drop), so the last state shows
+            self.held = (!clock.line(&text, evaluations >= total)).then_some(text);
+        }
         self.bar.set_position(evaluations);
         self.bar.set_message(message);
     }
@@ -204,16 +258,21 @@ impl ProgressObserver {
 
 impl nao_kick_optim::runner::Observer for ProgressObserver {
     fn on_generation(&mut self, r: &nao_kick_optim::runner::GenerationRecord, _values: &[f64]) {
-        self.bar.set_position(r.evaluations as u64);
-        self.bar.set_message(format!(
-            "gen {}  best {:.3e}  σ {:.2e}",
-            r.generation, r.best_so_far, r.sigma
-        ));
+        self.show(
+            r.evaluations as u64,
+            format!(
+                "gen {}  best {:.3e}  σ {:.2e}",
+                r.generation, r.best_so_far, r.sigma
+            ),
+        );
     }
 }
 
 impl Drop for ProgressObserver {
     fn drop(&mut self) {
+        if let (Some(clock), Some(text)) = (self.lines.as_mut(), self.held.take()) {
+            clock.line(&text, true);
+        }
         self.bar.finish_and_clear();
     }
 }
@@ -406,4 +465,24 @@ pub fn bench_parallel(slow_ms: f64, generations: usize) -> Result<serde_json::Va
         "seconds_1thread": times[0], "seconds_2threads": times[1],
         "speedup": times[0] / times[1], "identical": results_identical,
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_line_clock_prints_the_first_and_the_last_line_and_holds_back_those_in_between() {
+        let mut c = LineClock::new();
+        assert!(c.line("first", false), "the first line always goes out");
+        // well within LINE_EVERY_S of the first line (no test waits 10 s)
+        assert!(
+            !c.line("second", false),
+            "a line right after another is held back"
+        );
+        assert!(c.line("done", true), "the last line always goes out");
+        // a clock whose last line is older than LINE_EVERY_S prints again
+        c.last = Some(Instant::now() - std::time::Duration::from_secs_f64(LINE_EVERY_S + 1.0));
+        assert!(c.line("later", false));
+    }
 }
