@@ -176,7 +176,8 @@ fn ask_tell_us(dim: usize, gap_factor: f64, decomposition: Decomposition) -> Res
     Ok((batches[2], es.params.lambda))
 }
 
-/// A progress bar over evaluations with the best value so far (stderr; hidden when not a terminal).
+/// A progress bar over evaluations with the best value so far (stderr; where stderr is not a
+/// terminal, timed lines instead).
 pub struct ProgressObserver {
     bar: indicatif::ProgressBar,
     /// Where stderr is not a terminal (a log file, CI) the bar is hidden: a line is printed
