@@ -605,7 +605,10 @@ fn benchmark_case(
         source_name(source),
         opts.seed
     );
-    let (rec, an, sc) = bench::inspect_case(cfg, source, index, effect_free, opts.seed, opts)?;
+    let t = std::time::Instant::now();
+    let (rec, an, sc) = with_stages(t, |progress| {
+        bench::inspect_case(cfg, source, index, effect_free, opts.seed, opts, progress)
+    })?;
     write_atomic(&out.join("measured.csv"), rec.to_csv().as_bytes())?;
     write_atomic(
         &out.join("hidden.json"),
@@ -732,7 +735,7 @@ fn benchmark(
     for k in 0..total {
         let free = k >= n;
         let idx = if free { k - n } else { k };
-        let (_, _, sc) = bench::inspect_case(cfg, source, idx, free, opts.seed, opts)?;
+        let (_, _, sc) = bench::inspect_case(cfg, source, idx, free, opts.seed, opts, &|_| {})?;
         // (for an effect-free set, "hit" means nothing was named)
         if sc.hit {
             hits += 1;

@@ -3,7 +3,7 @@
 
 use super::fit::Effect;
 use super::independent::{independent_case, record_independent, IndependentCase};
-use super::joints::{analyse, Analysis};
+use super::joints::{analyse_with_progress, Analysis, Progress};
 use super::model::ModelFile;
 use super::synth::{hidden_case, record, Case, HiddenEffect};
 use super::GapOptions;
@@ -152,6 +152,7 @@ pub fn independent_case_at(index: usize, effect_free: bool, seed: u64) -> Indepe
 
 /// Records one benchmark case from `source` and analyses it with the shipped default model;
 /// returns the data, the full analysis and its score (`nao-kick gap --benchmark-case`).
+/// `progress` is told each stage of the analysis.
 pub fn inspect_case(
     base: &WorldConfig,
     source: Source,
@@ -159,6 +160,7 @@ pub fn inspect_case(
     effect_free: bool,
     seed: u64,
     opts: &GapOptions,
+    progress: Progress,
 ) -> Result<(Recording, Analysis, CaseScore)> {
     let (rec, hidden) = match source {
         Source::Simulator => {
@@ -173,7 +175,7 @@ pub fn inspect_case(
     // the workflow gets only what the CSV says
     let rec = rec.as_written()?;
     let t = std::time::Instant::now();
-    let a = analyse(&rec, &ModelFile::default_model(), opts)?;
+    let a = analyse_with_progress(&rec, &ModelFile::default_model(), opts, progress)?;
     let sc = score(index, &hidden, &a, t.elapsed().as_secs_f64());
     Ok((rec, a, sc))
 }
@@ -186,7 +188,15 @@ pub fn run_case(
     seed: u64,
     opts: &GapOptions,
 ) -> Result<(Recording, CaseScore)> {
-    let (rec, _, sc) = inspect_case(base, Source::Simulator, index, effect_free, seed, opts)?;
+    let (rec, _, sc) = inspect_case(
+        base,
+        Source::Simulator,
+        index,
+        effect_free,
+        seed,
+        opts,
+        &|_| {},
+    )?;
     Ok((rec, sc))
 }
 
@@ -199,6 +209,14 @@ pub fn run_independent_case(
     opts: &GapOptions,
 ) -> Result<(Recording, CaseScore)> {
     let base = WorldConfig::embedded();
-    let (rec, _, sc) = inspect_case(&base, Source::Independent, index, effect_free, seed, opts)?;
+    let (rec, _, sc) = inspect_case(
+        &base,
+        Source::Independent,
+        index,
+        effect_free,
+        seed,
+        opts,
+        &|_| {},
+    )?;
     Ok((rec, sc))
 }
