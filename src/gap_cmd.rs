@@ -607,7 +607,15 @@ fn benchmark_case(
     );
     let t = std::time::Instant::now();
     let (rec, an, sc) = with_stages(t, |progress| {
-        bench::inspect_case(cfg, source, index, effect_free, opts.seed, opts, progress)
+        bench::inspect_case_with_progress(
+            cfg,
+            source,
+            index,
+            effect_free,
+            opts.seed,
+            opts,
+            progress,
+        )
     })?;
     write_atomic(&out.join("measured.csv"), rec.to_csv().as_bytes())?;
     write_atomic(
@@ -735,7 +743,7 @@ fn benchmark(
     for k in 0..total {
         let free = k >= n;
         let idx = if free { k - n } else { k };
-        let (_, _, sc) = bench::inspect_case(cfg, source, idx, free, opts.seed, opts, &|_| {})?;
+        let (_, _, sc) = bench::inspect_case(cfg, source, idx, free, opts.seed, opts)?;
         // (for an effect-free set, "hit" means nothing was named)
         if sc.hit {
             hits += 1;

@@ -285,8 +285,7 @@ fn on_data_from_another_generator_dead_time_gain_limit_and_offset_are_named_with
     let base = WorldConfig::embedded();
     let mut kinds = vec![];
     for idx in [5usize, 7, 12] {
-        let (_, a, sc) =
-            inspect_case(&base, Source::Independent, idx, false, 1, &opts, &|_| {}).unwrap();
+        let (_, a, sc) = inspect_case(&base, Source::Independent, idx, false, 1, &opts).unwrap();
         for (h, err) in sc.hidden.iter().zip(&sc.param_error) {
             kinds.push(h.effect);
             let named = |e: &str| {

@@ -151,9 +151,21 @@ pub fn independent_case_at(index: usize, effect_free: bool, seed: u64) -> Indepe
 }
 
 /// Records one benchmark case from `source` and analyses it with the shipped default model;
-/// returns the data, the full analysis and its score (`nao-kick gap --benchmark-case`).
-/// `progress` is told each stage of the analysis.
+/// returns the data, the full analysis and its score.
 pub fn inspect_case(
+    base: &WorldConfig,
+    source: Source,
+    index: usize,
+    effect_free: bool,
+    seed: u64,
+    opts: &GapOptions,
+) -> Result<(Recording, Analysis, CaseScore)> {
+    inspect_case_with_progress(base, source, index, effect_free, seed, opts, &|_| {})
+}
+
+/// [`inspect_case`], telling `progress` each stage of the analysis (`nao-kick gap
+/// --benchmark-case`).
+pub fn inspect_case_with_progress(
     base: &WorldConfig,
     source: Source,
     index: usize,
@@ -188,15 +200,7 @@ pub fn run_case(
     seed: u64,
     opts: &GapOptions,
 ) -> Result<(Recording, CaseScore)> {
-    let (rec, _, sc) = inspect_case(
-        base,
-        Source::Simulator,
-        index,
-        effect_free,
-        seed,
-        opts,
-        &|_| {},
-    )?;
+    let (rec, _, sc) = inspect_case(base, Source::Simulator, index, effect_free, seed, opts)?;
     Ok((rec, sc))
 }
 
@@ -209,14 +213,6 @@ pub fn run_independent_case(
     opts: &GapOptions,
 ) -> Result<(Recording, CaseScore)> {
     let base = WorldConfig::embedded();
-    let (rec, _, sc) = inspect_case(
-        &base,
-        Source::Independent,
-        index,
-        effect_free,
-        seed,
-        opts,
-        &|_| {},
-    )?;
+    let (rec, _, sc) = inspect_case(&base, Source::Independent, index, effect_free, seed, opts)?;
     Ok((rec, sc))
 }
