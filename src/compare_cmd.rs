@@ -173,11 +173,12 @@ impl Experiment {
     }
 }
 
-/// `base/path` when that file exists; else why not.
+/// `base/path`, made absolute, when that file exists; else why not.
 fn existing(base: &Path, path: &Path, what: &str) -> std::result::Result<PathBuf, String> {
     let p = base.join(path);
     if p.is_file() {
-        Ok(p)
+        // absolute, so that the experiment.toml written beside the report runs from anywhere
+        Ok(std::path::absolute(&p).unwrap_or(p))
     } else {
         Err(format!("{what} file {} does not exist", p.display()))
     }
@@ -833,4 +834,32 @@ fn report_md(
     );
     let _ = writeln!(s, "| ball rest positions normally distributed (Royston) | mostly yes | see the `normal` column |");
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_written_experiment_names_its_job_files_so_that_it_parses_from_another_folder() {
+        // a relative base, as `--config configs/experiments/paper.toml` gives (tests run in the
+        // package's folder)
+        let e = Experiment::parse(
+            DEFAULT_EXPERIMENT,
+            "paper.toml",
+            Path::new("configs/experiments"),
+        )
+        .unwrap();
+        let jobs: Vec<PathBuf> = e.kicks.iter().filter_map(|k| k.job.clone()).collect();
+        assert!(
+            !jobs.is_empty() && jobs.iter().all(|j| j.is_absolute()),
+            "{jobs:?}"
+        );
+        // what `compare` writes as DIR/experiment.toml, read back with DIR as the base
+        let dir = tempfile::tempdir().unwrap();
+        let written = toml::to_string_pretty(&e).unwrap();
+        let back = Experiment::parse(&written, "experiment.toml", dir.path()).unwrap();
+        let back_jobs: Vec<PathBuf> = back.kicks.iter().filter_map(|k| k.job.clone()).collect();
+        assert_eq!(back_jobs, jobs);
+    }
 }

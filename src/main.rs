@@ -377,7 +377,10 @@ fn main() -> Result<()> {
             let mut trace = Trace::new();
             let s = run_stand(&mut world, seconds, Some(&mut trace), false)?;
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            write_atomic(&out.join("world.toml"), toml_of(&cfg)?.as_bytes())?;
+            write_atomic(
+                &out.join("world.toml"),
+                toml_of(&cfg.portable())?.as_bytes(),
+            )?;
             write_atomic(&out.join("trace.csv"), trace.as_str().as_bytes())?;
             let mut summary = serde_json::to_value(&s)?;
             summary["servos"] = json!(!no_servos);

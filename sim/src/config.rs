@@ -299,33 +299,54 @@ impl WorldConfig {
         )
     }
 
-    /// The text of the robot URDF and the name to report it by.
-    pub fn urdf_text(&self) -> Result<(String, String)> {
+    /// Where `robot.urdf` points: `None` for the shipped model, else the file, resolved against
+    /// the config file's folder.
+    fn urdf_path(&self) -> Option<PathBuf> {
         if self.robot.urdf == "embedded" {
-            return Ok((
-                DEFAULT_URDF.to_string(),
-                "<embedded configs/robot/nao_v5.urdf>".into(),
-            ));
+            return None;
         }
         let base = match &self.source.path {
             Some(p) => p.parent().map(Path::to_path_buf).unwrap_or_default(),
             // The embedded config's relative paths point into the shipped configs/ folder.
-            None => {
-                if self.robot.urdf == "robot/nao_v5.urdf" {
-                    return Ok((
-                        DEFAULT_URDF.to_string(),
-                        "<embedded configs/robot/nao_v5.urdf>".into(),
-                    ));
-                }
-                PathBuf::from(".")
-            }
+            None if self.robot.urdf == "robot/nao_v5.urdf" => return None,
+            None => PathBuf::from("."),
         };
-        let path = base.join(&self.robot.urdf);
+        Some(base.join(&self.robot.urdf))
+    }
+
+    /// The text of the robot URDF and the name to report it by.
+    pub fn urdf_text(&self) -> Result<(String, String)> {
+        let Some(path) = self.urdf_path() else {
+            return Ok((
+                DEFAULT_URDF.to_string(),
+                "<embedded configs/robot/nao_v5.urdf>".into(),
+            ));
+        };
         let text = std::fs::read_to_string(&path).map_err(|e| SimError::Urdf {
             file: path.display().to_string(),
-            reason: format!("cannot be read: {e}"),
+            reason: format!(
+                "cannot be read ({}robot.urdf = \"{}\", resolved against the config's folder; \
+                 \"embedded\" is the shipped model): {e}",
+                match &self.source.path {
+                    Some(p) => format!("{}: ", p.display()),
+                    None => String::new(),
+                },
+                self.robot.urdf
+            ),
         })?;
         Ok((text, path.display().to_string()))
+    }
+
+    /// A copy to write beside a run's results: `robot.urdf` no longer relative to the folder of
+    /// the file this config was read from (`embedded`, or an absolute path), so that the written
+    /// file, passed back as `--world`, builds the same robot from wherever it is.
+    pub fn portable(&self) -> Self {
+        let mut c = self.clone();
+        c.robot.urdf = match self.urdf_path() {
+            None => "embedded".into(),
+            Some(p) => std::path::absolute(&p).unwrap_or(p).display().to_string(),
+        };
+        c
     }
 
     /// The effects of one joint: the default set merged with the joint's entry.
@@ -659,5 +680,35 @@ mod tests {
             0.03
         );
         assert!(cfg.effects_for(Joint::LKneePitch).quantisation.is_some());
+    }
+
+    #[test]
+    fn a_portable_copy_of_a_config_builds_the_same_robot_from_another_folder() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+        std::fs::create_dir_all(a.join("robot")).unwrap();
+        std::fs::create_dir_all(&b).unwrap();
+        // a config beside its own URDF copy, marked so that the copy is told from the shipped one
+        let urdf = format!("{DEFAULT_URDF}\n<!-- copy -->\n");
+        std::fs::write(a.join("robot/nao_v5.urdf"), &urdf).unwrap();
+        std::fs::write(a.join("world.toml"), DEFAULT_WORLD_TOML).unwrap();
+        let cfg = WorldConfig::from_file(&a.join("world.toml")).unwrap();
+        assert_eq!(cfg.urdf_text().unwrap().0, urdf);
+        // written elsewhere as it is, the relative path no longer finds the URDF
+        let as_is = toml::to_string_pretty(&cfg).unwrap();
+        std::fs::write(b.join("world.toml"), &as_is).unwrap();
+        let err = WorldConfig::from_file(&b.join("world.toml"))
+            .unwrap()
+            .urdf_text()
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("robot.urdf = \"robot/nao_v5.urdf\""), "{err}");
+        // the portable copy does, and its text is the same URDF
+        let portable = toml::to_string_pretty(&cfg.portable()).unwrap();
+        std::fs::write(b.join("world.toml"), &portable).unwrap();
+        let back = WorldConfig::from_file(&b.join("world.toml")).unwrap();
+        assert_eq!(back.urdf_text().unwrap().0, urdf);
+        // the embedded config's copy names the shipped model
+        assert_eq!(WorldConfig::embedded().portable().robot.urdf, "embedded");
     }
 }
