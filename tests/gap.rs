@@ -3,7 +3,7 @@
 //! the benchmark that `nao-kick gap --benchmark 30` prints in full.
 
 use nao_kick_sim::gap::ball::{self, BallRecording};
-use nao_kick_sim::gap::bench::run_case;
+use nao_kick_sim::gap::bench::{inspect_case, run_case, Source};
 use nao_kick_sim::gap::joints::analyse;
 use nao_kick_sim::gap::model::ModelFile;
 use nao_kick_sim::gap::GapOptions;
@@ -131,16 +131,31 @@ fn the_multibody_term_takes_the_hung_legs_floor_down_to_half_and_is_no_finding()
 }
 
 #[test]
-fn effect_free_data_give_no_finding() {
+fn effect_free_data_give_no_finding_and_the_written_model_keeps_the_servos_speed_limits() {
     let cfg = WorldConfig::embedded();
     let opts = GapOptions::default();
+    let input = ModelFile::default_model();
     for idx in 0..2 {
-        let (_, sc) = run_case(&cfg, idx, true, 1, &opts).unwrap();
+        let (rec, a, sc) = inspect_case(&cfg, Source::Simulator, idx, true, 1, &opts).unwrap();
         assert!(
             sc.found.is_empty(),
             "effect-free set {idx}: found {:?}",
             sc.found
         );
+        // The calibrated V_max shapes the lag fitted to the readings and sits well below the
+        // limit the data were recorded with (about half of it on these legs); in the simulator
+        // it would cap the servo's target and slow the kick (0.33 m against 1.33 m on set 0).
+        // So the written model keeps the input's limits, and the motor model gets the fit.
+        for j in rec.joints() {
+            let (out, inp) = (a.model_out.effects_for(j), input.effects_for(j));
+            assert_eq!(out.velocity_limit, inp.velocity_limit, "set {idx}: {j:?}");
+            let cal = a.report.calibration.joints[j.name()].v_max_rad_s;
+            assert_eq!(
+                a.model_out.motors[j.name()].v_max_rad_s,
+                cal,
+                "set {idx}: {j:?}"
+            );
+        }
     }
 }
 

@@ -350,7 +350,11 @@ fn fit_with(
                     m = (m.0.max(v), m.1.max(-v));
                 }
             }
-            ((1.2 * m.0).clamp(0.1, vp), (1.2 * m.1).clamp(0.1, vn))
+            // (the lower bound no higher than the model's own limit, which may sit below it)
+            (
+                (1.2 * m.0).clamp(0.1f64.min(vp), vp),
+                (1.2 * m.1).clamp(0.1f64.min(vn), vn),
+            )
         };
         x0.extend([vp.ln(), vn.ln()]);
         scale.extend([0.5, 0.5]);

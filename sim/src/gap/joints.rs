@@ -1650,6 +1650,11 @@ fn assemble(
     let mut model_out = model.clone();
     for r in &results {
         model_out.set_joint_model(r.joint, &r.models[2]);
+        // a symmetric V_max is calibration of the lag, not the servo's speed limit: the written
+        // model keeps the input's limit unless a (one-sided) velocity_limit was found
+        if r.models[2].effects.velocity_limit.is_none() {
+            model_out.keep_velocity_limit_of(r.joint, model);
+        }
     }
     model_out.source = format!(
         "{} — calibrated and extended by `nao-kick gap` ({} finding(s))",

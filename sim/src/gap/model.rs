@@ -103,7 +103,7 @@ impl ModelFile {
             if !p.is_valid() {
                 return Err(bad(
                     format!("motors.{name}"),
-                    format!("T_s, D, v_max_rad_s must be positive and delay_s ≥ 0: {p:?}"),
+                    format!("T_s, D, v_max_rad_s must be positive and delay_s in [0, 1] s: {p:?}"),
                 ));
             }
         }
@@ -231,6 +231,29 @@ impl ModelFile {
         }
     }
 
+    /// Gives joint `j` the actuator velocity limit it has in `input` (its own entry, or none, so
+    /// that the default set's or the URDF's applies), leaving the motor model's V_max as it is.
+    /// The two are one number in a [`JointModel`], but in the simulator the actuator's limit caps
+    /// how fast the servo's target may move, ahead of its PD lag and torque limits, while the
+    /// motor model's V_max shapes a lag fitted to the readings: on the simulator's own data it
+    /// comes out near half the limit the data were recorded with.
+    pub fn keep_velocity_limit_of(&mut self, j: Joint, input: &ModelFile) {
+        let v = input
+            .actuator
+            .joints
+            .get(j.name())
+            .and_then(|e| e.velocity_limit.clone());
+        let entry = self
+            .actuator
+            .joints
+            .entry(j.name().to_string())
+            .or_default();
+        entry.velocity_limit = v;
+        if *entry == EffectSet::default() {
+            self.actuator.joints.remove(j.name());
+        }
+    }
+
     /// The world config with this model's actuator effects and turf coefficients.
     pub fn apply_to_world(&self, cfg: &WorldConfig) -> WorldConfig {
         let mut c = cfg.clone();
@@ -304,11 +327,14 @@ mod tests {
 
     #[test]
     fn model_file_errors_name_the_field() {
+        let error_of = |m: &ModelFile| {
+            ModelFile::parse(&m.to_toml(), "bad.toml")
+                .unwrap_err()
+                .to_string()
+        };
         let mut m = ModelFile::default_model();
         m.turf.rolling_resistance = -1.0;
-        let e = ModelFile::parse(&m.to_toml(), "bad.toml")
-            .unwrap_err()
-            .to_string();
+        let e = error_of(&m);
         assert!(
             e.contains("bad.toml") && e.contains("turf.rolling_resistance"),
             "{e}"
@@ -318,5 +344,13 @@ mod tests {
             .replace("[motors.LKneePitch]", "[motors.LKnee]");
         let e = ModelFile::parse(&t, "bad.toml").unwrap_err().to_string();
         assert!(e.contains("motors.LKnee"), "{e}");
+        // a dead time of 1e300 s (it once reached the ZMP estimator's buffer and aborted there)
+        let mut m = ModelFile::default_model();
+        m.motors.get_mut("LKneePitch").unwrap().delay_s = 1e300;
+        let e = error_of(&m);
+        assert!(
+            e.contains("motors.LKneePitch") && e.contains("delay_s in [0, 1] s"),
+            "{e}"
+        );
     }
 }

@@ -61,6 +61,16 @@ impl Recording {
             let joint = Joint::from_name(name)
                 .ok_or_else(|| rec.error(format!("column `joint`: unknown joint `{name}`")))?;
             let (c, m) = (num(cc, "command_rad")?, num(cm, "measured_rad")?);
+            for (v, col) in [(c, "command_rad"), (m, "measured_rad")] {
+                // no NAO joint turns further than ±2.09 rad; beyond half a turn is not an angle
+                // of this robot (degrees written as radians, a wrapped or garbled value)
+                if v.abs() > std::f64::consts::PI {
+                    return Err(rec.error(format!(
+                        "column `{col}`: {v} rad is beyond ±π, outside every NAO joint's range \
+                         (degrees written as radians?)"
+                    )));
+                }
+            }
             let ts = times.entry((trial, joint)).or_default();
             if let Some(prev) = ts.last() {
                 if t <= *prev {
@@ -193,6 +203,13 @@ mod tests {
                 "does not increase",
             ),
             (GOOD.replace("0.2,0.1", "NaN,0.1"), "line 3", "command_rad"),
+            // 11.5° written as radians: beyond half a turn, no NAO joint's angle
+            (
+                GOOD.replace("0.2,0.1", "0.2,11.5"),
+                "line 3",
+                "measured_rad",
+            ),
+            (GOOD.replace("0.2,0.1", "-1e300,0.1"), "line 3", "beyond ±π"),
         ];
         for (text, line, what) in cases {
             let e = Recording::parse(&text, "x.csv").unwrap_err().to_string();

@@ -56,7 +56,7 @@ impl MotorParams {
         }
     }
 
-    /// Whether every parameter is usable (positive T, D, V; non-negative delay; finite K).
+    /// Whether every parameter is usable (positive T, D, V; a delay in [0, 1] s; finite K).
     pub fn is_valid(&self) -> bool {
         self.t_s.is_finite()
             && self.t_s > 0.0
@@ -67,6 +67,8 @@ impl MotorParams {
             && !self.v_max_rad_s.is_nan()
             && self.delay_s.is_finite()
             && self.delay_s >= 0.0
+            // as the actuator's delay effect: a second is 100 control cycles of buffer
+            && self.delay_s <= 1.0
             && self.compliance_rad_per_nm.is_finite()
             && self.compliance_rad_per_nm >= 0.0
     }
@@ -280,7 +282,9 @@ impl MotorFile {
                 return Err(crate::error::SimError::InvalidConfig {
                     file: file.into(),
                     field: format!("joints.{name}"),
-                    reason: format!("T_s, D, v_max_rad_s must be positive and delay_s ≥ 0: {p:?}"),
+                    reason: format!(
+                        "T_s, D, v_max_rad_s must be positive and delay_s in [0, 1] s: {p:?}"
+                    ),
                 });
             }
             out.insert(j, p);
