@@ -160,6 +160,39 @@ fn effect_free_data_give_no_finding_and_the_written_model_keeps_the_servos_speed
 }
 
 #[test]
+fn a_joint_mis_zeroed_by_0_3_rad_is_named_as_an_offset_not_hidden_by_a_frozen_lag() {
+    // Twice a roll joint's command range: before the lag fits were guarded, calibration and
+    // the search's refits froze the lag (V_max at its floor) and reported no finding.
+    use nao_kick_sim::gap::bench::{case, score};
+    use nao_kick_sim::gap::fit::Effect;
+    use nao_kick_sim::gap::synth::{self, HiddenEffect};
+    let cfg = WorldConfig::embedded();
+    let mut c = case(&cfg, 0, true, 1);
+    let joint = *c
+        .joints
+        .iter()
+        .find(|j| j.name().contains("Roll"))
+        .expect("effect-free set 0 records a roll joint");
+    let h = HiddenEffect {
+        effect: Effect::SensorOffset,
+        joint,
+        params: vec![("offset_rad", 0.3)],
+    };
+    synth::apply(&mut c.world, &h);
+    let rec = synth::record(&c).unwrap().as_written().unwrap();
+    let a = analyse(&rec, &ModelFile::default_model(), &GapOptions::default()).unwrap();
+    let sc = score(0, std::slice::from_ref(&h), &a, 0.0);
+    assert!(sc.hit, "hidden {:?}, found {:?}", sc.hidden, sc.found);
+    // the 20 % and 3× (measured: 0.300 rad, 17° → 0.07°)
+    assert!(
+        sc.param_error[0].is_some_and(|e| e <= 0.2),
+        "{:?}",
+        sc.param_error
+    );
+    assert!(sc.shrink >= 3.0, "shrink {}", sc.shrink);
+}
+
+#[test]
 fn ball_channel_names_a_changed_rolling_resistance_within_15_percent() {
     let cfg = WorldConfig::embedded();
     let model = ModelFile::default_model();

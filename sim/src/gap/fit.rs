@@ -216,6 +216,53 @@ impl FitSpec {
     };
 }
 
+/// Lowest V_max a fit may set, rad/s.
+const V_MAX_FLOOR: f64 = 0.05;
+
+/// A lag slower than any servo's: T of 75 ms or more (half of [`T_RANGE`]'s top; servos fit
+/// 4–20 ms) or V_max of 0.5 rad/s or less (ten times its floor; legs fit 5–40 rad/s, and the
+/// slowest one-sided limit the benchmarks hide is 1 rad/s).
+const FROZEN_T_S: f64 = 0.075;
+const FROZEN_V_RAD_S: f64 = 0.5;
+
+/// Whether `m`'s lag barely moves ([`FROZEN_T_S`], [`FROZEN_V_RAD_S`]). A refit of T, D and
+/// V_max turns into one when the readings sit far from the commands for a reason the lag cannot
+/// express (a mis-zeroed joint, 0.3 rad off): staying near its first reading then beats following
+/// the commands, and the frozen lag hides the offset from the search.
+pub fn lag_frozen(m: &JointModel) -> bool {
+    m.motor.t_s >= FROZEN_T_S || m.motor.v_max_rad_s <= FROZEN_V_RAD_S
+}
+
+/// [`fit`] of the lag alone (`spec` without an effect), guarded against freezing: when the fit
+/// freezes a lag that was not frozen and the model has no reading offset, the lag is fitted
+/// again with a constant offset beside it, which is then left out of the returned model (an
+/// offset is a finding for the search to make, not calibration). Otherwise it is [`fit`]'s
+/// answer unchanged. Returns the model and its SSE.
+pub fn fit_lag(
+    base: &JointModel,
+    disc: &Discretisation,
+    segs: &[Segment],
+    spec: FitSpec,
+    seed: u64,
+) -> (JointModel, f64) {
+    let (m, s) = fit(base, disc, segs, spec, seed);
+    if spec.effect.is_some()
+        || base.effects.sensor_offset.is_some()
+        || !lag_frozen(&m)
+        || lag_frozen(base)
+    {
+        return (m, s);
+    }
+    let with = FitSpec {
+        effect: Some(Effect::SensorOffset),
+        ..spec
+    };
+    let (mut m, _) = fit(base, disc, segs, with, seed);
+    m.effects.sensor_offset = None;
+    let s = sse(&m, disc, segs).0;
+    (m, s)
+}
+
 /// Fits `spec`'s free parameters of `base` to `segs`; returns the fitted model and its SSE.
 pub fn fit(
     base: &JointModel,
@@ -424,7 +471,10 @@ fn fit_with(
         m.motor.d = x[1].exp().clamp(D_RANGE.0, D_RANGE.1);
         let mut i = 2;
         if asym {
-            let (p, n) = (x[2].exp().clamp(0.05, 500.0), x[3].exp().clamp(0.05, 500.0));
+            let (p, n) = (
+                x[2].exp().clamp(V_MAX_FLOOR, 500.0),
+                x[3].exp().clamp(V_MAX_FLOOR, 500.0),
+            );
             m.effects.velocity_limit = Some(VelocityLimit {
                 enabled: true,
                 v_pos_rad_s: p,
@@ -433,7 +483,7 @@ fn fit_with(
             m.motor.v_max_rad_s = p.max(n);
             i += 2;
         } else {
-            m.motor.v_max_rad_s = x[2].exp().clamp(0.05, 500.0);
+            m.motor.v_max_rad_s = x[2].exp().clamp(V_MAX_FLOOR, 500.0);
             i += 1;
         }
         if fit_delay {
@@ -574,6 +624,16 @@ mod tests {
             .collect()
     }
 
+    /// `m`'s T is within `rel` of `truth`'s.
+    fn assert_t_within(m: &JointModel, truth: &JointModel, rel: f64) {
+        assert!(
+            (m.motor.t_s / truth.motor.t_s - 1.0).abs() < rel,
+            "T {} vs {}",
+            m.motor.t_s,
+            truth.motor.t_s
+        );
+    }
+
     #[test]
     fn the_term_weight_is_the_least_squares_one_and_clamped_to_its_range() {
         let disc = Discretisation::default();
@@ -608,12 +668,36 @@ mod tests {
             "weight {}",
             m.term_weight
         );
-        assert!(
-            (m.motor.t_s / truth.motor.t_s - 1.0).abs() < 0.02,
-            "T {} vs {}",
-            m.motor.t_s,
-            truth.motor.t_s
-        );
+        assert_t_within(&m, &truth, 0.02);
         assert!((s - sse(&m, &disc, &segs).0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_lag_fit_does_not_freeze_on_a_mis_zeroed_joint_and_leaves_the_offset_to_the_search() {
+        // readings 0.3 rad above what the shipped lag gives: a plain refit of T, D and V_max
+        // freezes the lag (staying near the first reading beats following the steps), the
+        // guarded one fits the lag itself and returns it without the offset
+        let disc = Discretisation::default();
+        let truth = JointModel::plain(default_motor_params()[&Joint::LAnkleRoll]);
+        let mut segs = segments(&truth, 0.0);
+        for s in &mut segs {
+            for m in &mut s.measured {
+                *m += 0.3;
+            }
+        }
+        let (plain, _) = fit(&truth, &disc, &segs, FitSpec::MOTOR, 3);
+        assert!(lag_frozen(&plain), "plain fit: {:?}", plain.motor);
+        let (m, s) = fit_lag(&truth, &disc, &segs, FitSpec::MOTOR, 3);
+        assert!(!lag_frozen(&m), "guarded fit: {:?}", m.motor);
+        assert!(m.effects.sensor_offset.is_none());
+        // tolerance 5 %: the offset is fitted beside the lag, to CMA-ES's stopping rule
+        assert_t_within(&m, &truth, 0.05);
+        assert!((s - sse(&m, &disc, &segs).0).abs() < 1e-9);
+        // where the lag does not freeze, the guarded fit is the plain one
+        let clean = segments(&truth, 0.0);
+        let a = fit(&truth, &disc, &clean, FitSpec::MOTOR, 3);
+        let b = fit_lag(&truth, &disc, &clean, FitSpec::MOTOR, 3);
+        assert_eq!(a.0, b.0);
+        assert_eq!(a.1, b.1);
     }
 }

@@ -1,7 +1,7 @@
 //! The gap workflow on joint data (`trial,time_s,joint,command_rad,measured_rad`).
 
 use super::features::{features, Features};
-use super::fit::{fit, lag1_autocorrelation, residuals, sse, Effect, FitSpec, Segment};
+use super::fit::{fit, fit_lag, lag1_autocorrelation, residuals, sse, Effect, FitSpec, Segment};
 use super::model::ModelFile;
 use super::{Calibration, Finding, GapOptions, JointCalibration, Report, Rmse};
 use crate::effects::EffectSet;
@@ -280,7 +280,7 @@ pub fn analyse_with_progress(
                 .par_iter()
                 .zip(&input)
                 .map(|(d, m)| {
-                    fit(
+                    fit_lag(
                         m,
                         &disc,
                         &d.train,
@@ -305,7 +305,7 @@ pub fn analyse_with_progress(
                 if has_delay {
                     super::fit::set_delay(&mut m, robot_delay);
                 }
-                fit(
+                fit_lag(
                     &m,
                     &disc,
                     &d.train,
@@ -719,7 +719,7 @@ pub fn analyse_with_progress(
                     r.second_look = None;
                     if passed {
                         // the joint model with the effect at the robot's value, on B's term
-                        let (m1, _) = fit(
+                        let (m1, _) = fit_lag(
                             &m1,
                             &disc,
                             &dd.train,
@@ -773,7 +773,7 @@ pub fn analyse_with_progress(
                     ..m1.motor
                 };
                 m0.term_weight = m1.term_weight;
-                let (m0, s0) = fit(
+                let (m0, s0) = fit_lag(
                     &m0,
                     &disc,
                     &d_without.train,
@@ -882,7 +882,7 @@ fn refit_on(
     seed: u64,
 ) -> JointResult {
     let refit = |m: &JointModel| {
-        fit(
+        fit_lag(
             m,
             disc,
             &d.train,
@@ -1084,7 +1084,7 @@ fn common_delay(
 ) -> CommonDelay {
     let mut m = m_cal.clone();
     super::fit::set_delay(&mut m, dc);
-    let (m1, s1) = fit(
+    let (m1, s1) = fit_lag(
         &m,
         disc,
         &d.train,
@@ -1194,7 +1194,7 @@ fn search_joint(
         let delay_found = steps.iter().any(|s| s.effect == Effect::Delay && !s.common);
         // the null candidate: the same model refitted from where the last step left it; if that
         // alone helps, the earlier fit had stopped short and it becomes the base to beat
-        let (m_null, s_null) = fit(
+        let (m_null, s_null) = fit_lag(
             &current,
             disc,
             &d.train,

@@ -19,7 +19,7 @@
 //!
 //! The term depends only on the commands, so it is computed for held-out trials the same way.
 
-use super::fit::{fit, FitSpec, Segment};
+use super::fit::{fit_lag, FitSpec, Segment};
 use super::joints::JointData;
 use super::model::ModelFile;
 use super::synth::{hung_trial_while, TrueAngles as SynthTrueAngles};
@@ -139,7 +139,7 @@ pub fn calibrate(data: &[JointData], start: &[JointModel], seed: u64) -> Vec<Joi
     data.par_iter()
         .zip(start)
         .map(|(d, m)| {
-            fit(
+            fit_lag(
                 m,
                 &disc,
                 &d.train,
