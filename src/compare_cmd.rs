@@ -23,6 +23,33 @@ use std::time::Instant;
 
 /// The shipped experiment.
 pub const DEFAULT_EXPERIMENT: &str = include_str!("../configs/experiments/paper.toml");
+/// The job files the embedded experiment names (`../jobs/<file>` from its folder), embedded too,
+/// so that `compare` without `--config` runs from a binary moved away from the source tree.
+const DEFAULT_JOBS: [(&str, &str); 2] = [
+    (
+        "cmaes_kick.toml",
+        include_str!("../configs/jobs/cmaes_kick.toml"),
+    ),
+    (
+        "pibb_kick.toml",
+        include_str!("../configs/jobs/pibb_kick.toml"),
+    ),
+];
+
+/// Writes the embedded job files into `out/configs/jobs/` and returns the folder the embedded
+/// experiment's relative job paths start from (`out/configs/experiments`).
+fn embedded_base(out: &Path) -> Result<PathBuf> {
+    let configs = out.join("configs");
+    let base = configs.join("experiments");
+    let jobs = configs.join("jobs");
+    for d in [&base, &jobs] {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    for (file, text) in DEFAULT_JOBS {
+        write_atomic(&jobs.join(file), text.as_bytes())?;
+    }
+    Ok(base)
+}
 
 /// One kick of the comparison.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -177,8 +204,9 @@ impl Experiment {
 fn existing(base: &Path, path: &Path, what: &str) -> std::result::Result<PathBuf, String> {
     let p = base.join(path);
     if p.is_file() {
-        // absolute, so that the experiment.toml written beside the report runs from anywhere
-        Ok(std::path::absolute(&p).unwrap_or(p))
+        // absolute (and without `..`), so that the experiment.toml written beside the report
+        // runs from anywhere
+        Ok(std::fs::canonicalize(&p).unwrap_or(p))
     } else {
         Err(format!("{what} file {} does not exist", p.display()))
     }
@@ -573,7 +601,7 @@ pub fn run(config: Option<&Path>, out: &Path) -> Result<()> {
         None => (
             DEFAULT_EXPERIMENT.to_string(),
             "<embedded configs/experiments/paper.toml>".to_string(),
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs/experiments"),
+            embedded_base(out)?,
         ),
     };
     let e = Experiment::parse(&text, &name, &base)?;
@@ -861,5 +889,31 @@ mod tests {
         let back = Experiment::parse(&written, "experiment.toml", dir.path()).unwrap();
         let back_jobs: Vec<PathBuf> = back.kicks.iter().filter_map(|k| k.job.clone()).collect();
         assert_eq!(back_jobs, jobs);
+    }
+
+    #[test]
+    fn the_embedded_experiment_finds_its_job_files_without_the_source_tree() {
+        // the embedded experiment's jobs come from the binary, written into the run folder,
+        // and match the shipped files byte for byte
+        let dir = tempfile::tempdir().unwrap();
+        let base = embedded_base(dir.path()).unwrap();
+        let e = Experiment::parse(DEFAULT_EXPERIMENT, "<embedded>", &base).unwrap();
+        let jobs: Vec<PathBuf> = e.kicks.iter().filter_map(|k| k.job.clone()).collect();
+        assert_eq!(jobs.len(), 2, "{jobs:?}");
+        let root = std::fs::canonicalize(dir.path()).unwrap();
+        for j in &jobs {
+            assert!(
+                j.starts_with(&root),
+                "{} is outside the run folder",
+                j.display()
+            );
+            let shipped = Path::new("configs/jobs").join(j.file_name().unwrap());
+            assert_eq!(
+                std::fs::read(j).unwrap(),
+                std::fs::read(&shipped).unwrap(),
+                "{}",
+                j.display()
+            );
+        }
     }
 }
