@@ -190,6 +190,26 @@ fn a_joint_mis_zeroed_by_0_3_rad_is_named_as_an_offset_not_hidden_by_a_frozen_la
         sc.param_error
     );
     assert!(sc.shrink >= 3.0, "shrink {}", sc.shrink);
+    // the term is set against true angles, so the found offset is not read into it: the
+    // calibrated stage may not end above the input model on its own training trials (with the
+    // offset in the term it did, 10.1° against 7.7°), and the joint keeps the hung leg's term in
+    // its final model as the other joints do (α 0.9–1 on these data; with the offset in the
+    // term it fell to 0)
+    let (input, calibrated) = (&a.stages[0].1, &a.stages[1].1);
+    assert!(
+        calibrated.rmse <= input.rmse,
+        "calibrated {} vs input {}",
+        calibrated.rmse,
+        input.rmse
+    );
+    let terms = a
+        .report
+        .calibration
+        .multibody
+        .as_ref()
+        .expect("the term is on");
+    let alpha = terms[joint.name()].alpha_final;
+    assert!(alpha >= 0.5, "final α of {}: {alpha}", joint.name());
 }
 
 #[test]

@@ -10,7 +10,8 @@
 //! 2. Scale each recorded servo's gains so that its lag matches the data's: with T ∝ √(I/kp) and
 //!    D ∝ kd/√(kp·I), kp ← kp·(T_sim/T_data)² and kd ← kd·(D_data/D_sim)·(T_sim/T_data).
 //! 3. Replay again with those gains and calibrate again. Per joint, the term is what the
-//!    simulated joint does beyond its own calibrated lag: true angle − lag prediction.
+//!    simulated joint does beyond its own calibrated lag: true angle − lag prediction (the
+//!    prediction's reading offset, when the replayed robot has one, taken out).
 //! 4. Each joint model weighs the term by its own α ∈ [0, 1.5] (`JointModel::term_weight`), which
 //!    every fit on the training trials sets with the model's other parameters (least squares in
 //!    closed form). A candidate effect and the term are so fitted together: an effect that the
@@ -205,8 +206,16 @@ pub fn apply(
             .find(|s| s.trial == seg.trial);
         match (sim, truth.get(&(seg.trial, j))) {
             (Some(s), Some(q)) => {
+                // the lag predicts readings; a reading offset of the replayed robot (a found
+                // one, or a candidate's) is no motion, and the term is set against true angles
+                let off = c1[i]
+                    .effects
+                    .sensor_offset
+                    .as_ref()
+                    .filter(|o| o.enabled)
+                    .map_or(0.0, |o| o.offset_rad);
                 let p = c1[i].predict(&disc, &s.command, s.measured[0]);
-                q.iter().zip(&p).map(|(q, p)| q - p).collect()
+                q.iter().zip(&p).map(|(q, p)| q - (p - off)).collect()
             }
             _ => vec![0.0; seg.measured.len()],
         }
