@@ -26,10 +26,7 @@ pub const DEFAULT_EXPERIMENT: &str = include_str!("../configs/experiments/paper.
 /// The job files the embedded experiment names (`../jobs/<file>` from its folder), embedded too,
 /// so that `compare` without `--config` runs from a binary moved away from the source tree.
 const DEFAULT_JOBS: [(&str, &str); 2] = [
-    (
-        "cmaes_kick.toml",
-        include_str!("../configs/jobs/cmaes_kick.toml"),
-    ),
+    ("cmaes_kick.toml", crate::optimize_cmd::DEFAULT_JOB),
     (
         "pibb_kick.toml",
         include_str!("../configs/jobs/pibb_kick.toml"),
