@@ -184,6 +184,14 @@ pub struct EffectSet {
 }
 
 impl EffectSet {
+    /// The sensor offset in force, rad (0 when there is none or it is switched off).
+    pub fn offset_rad(&self) -> f64 {
+        self.sensor_offset
+            .as_ref()
+            .filter(|o| o.enabled)
+            .map_or(0.0, |o| o.offset_rad)
+    }
+
     /// `over` merged on top of `self`: every effect `over` names replaces this set's.
     pub fn merged_with(&self, over: &EffectSet) -> EffectSet {
         EffectSet {
@@ -347,11 +355,7 @@ impl JointActuator {
                 .as_ref()
                 .filter(|b| b.enabled && b.after_motor)
                 .map_or(0.0, |b| 0.5 * b.width_rad),
-            offset: effects
-                .sensor_offset
-                .as_ref()
-                .filter(|o| o.enabled)
-                .map_or(0.0, |o| o.offset_rad),
+            offset: effects.offset_rad(),
             noise_std: effects
                 .noise
                 .as_ref()

@@ -208,12 +208,7 @@ pub fn apply(
             (Some(s), Some(q)) => {
                 // the lag predicts readings; a reading offset of the replayed robot (a found
                 // one, or a candidate's) is no motion, and the term is set against true angles
-                let off = c1[i]
-                    .effects
-                    .sensor_offset
-                    .as_ref()
-                    .filter(|o| o.enabled)
-                    .map_or(0.0, |o| o.offset_rad);
+                let off = c1[i].effects.offset_rad();
                 let p = c1[i].predict(&disc, &s.command, s.measured[0]);
                 q.iter().zip(&p).map(|(q, p)| q - (p - off)).collect()
             }

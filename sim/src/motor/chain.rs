@@ -98,11 +98,7 @@ impl JointModel {
         let half_play_out = play
             .filter(|b| b.after_motor)
             .map_or(0.0, |b| 0.5 * b.width_rad);
-        let offset = e
-            .sensor_offset
-            .as_ref()
-            .filter(|o| o.enabled)
-            .map_or(0.0, |o| o.offset_rad);
+        let offset = e.offset_rad();
         let quantum = e
             .quantisation
             .as_ref()
