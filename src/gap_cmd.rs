@@ -356,8 +356,9 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
          \"robot-wide\" = the one dead time tried on every joint of a model that has none; \
          \"second look\" = judged again with the multibody term of a robot that has it). A finding \
          must depart from what calibration already expresses, lower the training BIC, shrink the \
-         held-out RMSE to the ratio given and gain at least the degrees given; the verdict lists \
-         the tests a candidate failed.\n\n\
+         held-out RMSE to the ratio given and gain at least the degrees given (a dead time's second \
+         look, as it shifts every motion: over the held-out samples where the joint moves); the \
+         verdict lists the tests a candidate failed.\n\n\
          | joint | look | effect | fitted parameters | held-out ratio | training ΔBIC | held-out gain (°) | verdict |\n\
          |---|---|---|---|---|---|---|---|\n",
     );

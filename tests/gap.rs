@@ -344,9 +344,7 @@ fn on_data_from_another_generator_dead_time_gain_limit_and_offset_are_named_with
     // hidden effect must be named on its joint with its parameter within the 20 %. Its
     // gear play sits after the motor, which the workflow's play after the motor must find as
     // `backlash`; its dry friction still looks like such play (README), so for friction either
-    // name counts. Set 0, the first dead-time set, is a miss of the benchmark
-    // table (its delay gains 0.077° against the 0.08° minimum) and so is not in this guard; the
-    // load sag's offsets on other joints are not asserted either (README)
+    // name counts. The load sag's offsets on other joints are not asserted (README)
     use nao_kick_sim::gap::bench::{inspect_case, Source};
     use nao_kick_sim::gap::fit::Effect;
     let opts = GapOptions::default();
@@ -404,4 +402,65 @@ fn on_data_from_another_generator_dead_time_gain_limit_and_offset_are_named_with
     ] {
         assert!(kinds.contains(&e), "{e:?} not in the subset");
     }
+}
+
+#[test]
+fn an_extra_dead_time_that_gains_enough_only_where_its_joint_moves_is_named_on_its_second_look() {
+    // the independent generator's set 0 of seed 2 (fresh data): a hip roll's dead time 20 ms
+    // beyond the robot's. The joint stands still most of each trial, so over all held-out
+    // samples the dead time cuts the error by less than the 0.08° a finding must gain (0.064° on
+    // its second look); a dead time changes nothing at rest, so its second look, on a robot that
+    // has it, takes the gain over the samples where the joint moves. It must be named on its
+    // joint within the 20 %, by that second look, after a first look that failed the
+    // gain alone, with an overall held-out gain under 0.08°: the moving samples decide it.
+    use nao_kick_sim::gap::fit::Effect;
+    let (_, a, sc) = inspect_case(
+        &WorldConfig::embedded(),
+        Source::Independent,
+        0,
+        false,
+        2,
+        &GapOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(sc.hidden.len(), 1);
+    let h = &sc.hidden[0];
+    assert_eq!(h.effect, Effect::Delay);
+    assert!(
+        sc.found
+            .iter()
+            .any(|(e, j)| e == "delay" && j.iter().any(|j| j == h.joint.name())),
+        "delay on {} not named: {:?}",
+        h.joint.name(),
+        sc.found
+    );
+    assert!(
+        sc.param_error[0].is_some_and(|e| e <= 0.2),
+        "dead time error {:?}",
+        sc.param_error
+    );
+    let jr = a.joints.iter().find(|r| r.joint == h.joint).unwrap();
+    let step = jr.steps.iter().find(|s| s.effect == Effect::Delay).unwrap();
+    assert!(step.second_look, "accepted on the first look");
+    let rmse = |s: f64| (s / step.heldout_n as f64).sqrt().to_degrees();
+    let overall = rmse(step.heldout_sse_before) - rmse(step.heldout_sse_after);
+    assert!(overall < 0.08, "overall held-out gain {overall}°");
+    let first = jr
+        .candidates
+        .iter()
+        .find(|c| c.effect == Effect::Delay && !c.second_look && !c.robot_wide)
+        .unwrap();
+    assert_eq!(first.why_not, vec!["gain below 0.08°".to_string()]);
+    // and the report says on what it was judged
+    let f = a
+        .report
+        .findings
+        .iter()
+        .find(|f| f.effect == "delay")
+        .unwrap();
+    assert!(
+        f.evidence.contains("where the joint moves"),
+        "{}",
+        f.evidence
+    );
 }

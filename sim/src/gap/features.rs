@@ -96,9 +96,9 @@ pub fn features(segs: &[Segment], res: &[Vec<f64>], dt: f64) -> Features {
             if vmax > 0.0 && v.abs() > 0.5 * vmax {
                 hv.push(e);
             }
-            if v > 0.2 {
+            if v > super::fit::MOVING_RAD_S {
                 mp.push(e);
-            } else if v < -0.2 {
+            } else if v < -super::fit::MOVING_RAD_S {
                 mn.push(e);
             }
         }

@@ -187,6 +187,27 @@ pub fn sse(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, usi
     (s, n)
 }
 
+/// A reading moves when it changes faster than this between two ticks, rad/s (the
+/// localisation's "moving" condition).
+pub const MOVING_RAD_S: f64 = 0.2;
+
+/// `sse` over the samples where the measured joint moves (|Δreading| / tick > `MOVING_RAD_S`),
+/// and their count. The samples are chosen by the readings alone, so every model is scored on
+/// the same ones.
+pub fn sse_moving(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, usize) {
+    let mut s = 0.0;
+    let mut n = 0;
+    for (seg, p) in segs.iter().zip(predict_all(m, disc, segs)) {
+        for i in 1..p.len().min(seg.measured.len()) {
+            if ((seg.measured[i] - seg.measured[i - 1]) / disc.control_dt).abs() > MOVING_RAD_S {
+                s += (p[i] - seg.measured[i]).powi(2);
+                n += 1;
+            }
+        }
+    }
+    (s, n)
+}
+
 /// Residuals (measured − predicted) per segment.
 pub fn residuals(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> Vec<Vec<f64>> {
     segs.iter()

@@ -1,7 +1,9 @@
 //! The gap workflow on joint data (`trial,time_s,joint,command_rad,measured_rad`).
 
 use super::features::{features, Features};
-use super::fit::{fit, fit_lag, lag1_autocorrelation, residuals, sse, Effect, FitSpec, Segment};
+use super::fit::{
+    fit, fit_lag, lag1_autocorrelation, residuals, sse, sse_moving, Effect, FitSpec, Segment,
+};
 use super::model::ModelFile;
 use super::{Calibration, Finding, GapOptions, JointCalibration, Report, Rmse};
 use crate::effects::EffectSet;
@@ -202,6 +204,46 @@ fn rmse_deg(s: f64, n: usize) -> f64 {
     } else {
         (s / n as f64).sqrt().to_degrees()
     }
+}
+
+/// Whether an effect's error lives wherever its joint moves, so that its second look measures
+/// its held-out gain there: a dead time shifts every motion by the same time and changes nothing
+/// at rest. (Not a velocity limit: it acts only where a motion reaches it, and a one-sided limit
+/// fitted as a stand-in for another mismatch gains there too — a gain data set of the simulator
+/// benchmark, seed 1 set 11, got an 11.7 / 23.5 rad/s limit that took 0.21° off the moving
+/// samples and 0.02° overall.) The first look at a dead time, on the term of a robot without it,
+/// is judged over every sample, as every effect is: judged on the moving samples there, the
+/// demo's ankle roll took a spurious 35.4 ms (the robot's 31.3 ms) whose second look, on a robot
+/// with it, is 4× worse held out.
+fn acts_in_motion(eff: Effect) -> bool {
+    matches!(eff, Effect::Delay)
+}
+
+/// The held-out gain a second look at `eff` is judged by, degrees: `before`'s RMSE on
+/// `test_before` less `after`'s on `test_after` (the same trials; the term may differ), over every
+/// sample, or, for a dead time, over the samples where the measured joint moves.
+/// Otherwise the time a recording holds a joint still, which says nothing of such an effect,
+/// dilutes its gain by a share that depends on the commands alone. With no moving sample the
+/// gain is the overall one.
+#[allow(clippy::too_many_arguments)]
+fn heldout_gain(
+    eff: Effect,
+    before: &JointModel,
+    test_before: &[Segment],
+    after: &JointModel,
+    test_after: &[Segment],
+    overall: f64,
+    disc: &Discretisation,
+) -> f64 {
+    if !acts_in_motion(eff) {
+        return overall;
+    }
+    let (b, nb) = sse_moving(before, disc, test_before);
+    let (a, na) = sse_moving(after, disc, test_after);
+    if nb == 0 || na == 0 {
+        return overall;
+    }
+    rmse_deg(b, nb) - rmse_deg(a, na)
 }
 
 fn pair(m: &JointModel, disc: &Discretisation, d: &JointData) -> Rmse {
@@ -780,7 +822,8 @@ pub fn analyse_with_progress(
                     FitSpec::MOTOR,
                     joint_seed(seed, r.joint, 3),
                 );
-                if s0 < train0 {
+                let improved = s0 < train0;
+                if improved {
                     train0 = s0;
                     test0 = sse(&m0, &disc, &d_without.test).0;
                 }
@@ -789,7 +832,15 @@ pub fn analyse_with_progress(
                 let dbic =
                     r.n_eff * (s1.max(1e-300) / train0.max(1e-300)).ln() + k_extra * r.n_eff.ln();
                 let ratio = (t1 / test0.max(1e-300)).sqrt();
-                let gain = rmse_deg(test0, n_test) - rmse_deg(t1, n_test);
+                let gain = heldout_gain(
+                    look.effect,
+                    if improved { &m0 } else { m_without },
+                    &d_without.test,
+                    &m1,
+                    &dd.test,
+                    rmse_deg(test0, n_test) - rmse_deg(t1, n_test),
+                    &disc,
+                );
                 let params = look.effect.params_of(&m1);
                 let own = Some(r.models[2].delay_s()).filter(|&d| d > 0.0);
                 let why = why_not(
@@ -1235,6 +1286,8 @@ fn search_joint(
             let k_extra = eff.extra_params() as f64;
             let dbic = n_eff * (s1.max(1e-300) / cur_train.max(1e-300)).ln() + k_extra * n_eff.ln();
             let ratio = (t1 / cur_test.max(1e-300)).sqrt();
+            // (over every sample here: a dead time that gains enough only where the joint moves
+            // is a near miss, confirmed or not by its second look, `heldout_gain`)
             let gain_deg = rmse_deg(cur_test, n_test) - rmse_deg(t1, n_test);
             let own = has_delay.then(|| current.delay_s());
             let reason = not_departing(eff, &params, own, opts);
@@ -1530,7 +1583,7 @@ fn assemble(
             )
         } else {
             format!(
-            "{}: {}; fitted {}{} cuts its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}{}",
+            "{}: {}; fitted {}{} cuts its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}{}{}",
             results[j0].joint.name(),
             results[j0].features_before.summary(),
             st.params
@@ -1576,6 +1629,18 @@ fn assemble(
                 format!("; the same on {} more joint(s)", g.members.len() - 1)
             } else {
                 String::new()
+            },
+            match results[j0]
+                .candidates
+                .iter()
+                .find(|c| c.second_look && c.passed && c.effect == st.effect)
+            {
+                Some(c) if st.second_look && acts_in_motion(st.effect) => format!(
+                    "; judged again with the term of a robot that has it: {:.2}° gained on the \
+                     held-out samples where the joint moves",
+                    c.gain_deg
+                ),
+                _ => String::new(),
             },
             if g.effect == Effect::SensorOffset {
                 // commands and readings alone cannot place a constant offset in the sensor
@@ -1775,6 +1840,75 @@ mod tests {
         // an offset smaller than the smallest gain cannot be one
         let tiny = [("offset_rad", 0.0004)];
         assert!(not_departing(Effect::SensorOffset, &tiny, None, &o).is_some());
+    }
+
+    #[test]
+    fn a_dead_times_second_look_is_judged_by_its_held_out_gain_where_the_joint_moves() {
+        use crate::motor::model::default_motor_params;
+        let disc = Discretisation::default();
+        let plain = JointModel::plain(default_motor_params()[&Joint::LKneePitch]);
+        let (mut truth, mut before) = (plain.clone(), plain);
+        super::super::fit::set_delay(&mut truth, 0.045);
+        super::super::fit::set_delay(&mut before, 0.035);
+        // a recording that holds the joint still most of the time: 1 s, a 0.2 s ramp, 2 s
+        let segs: Vec<Segment> = (0..2)
+            .map(|t| {
+                let top = 0.2 + 0.1 * t as f64;
+                let command: Vec<f64> = (0..320)
+                    .map(|k| top * ((k as f64 - 100.0) / 20.0).clamp(0.0, 1.0))
+                    .collect();
+                let measured = truth.predict(&disc, &command, 0.0);
+                Segment {
+                    trial: t,
+                    command,
+                    measured,
+                    multibody: vec![],
+                }
+            })
+            .collect();
+        let (b, n) = sse(&before, &disc, &segs);
+        let overall = rmse_deg(b, n);
+        let moving = heldout_gain(Effect::Delay, &before, &segs, &truth, &segs, overall, &disc);
+        // the readings are the truth's own (no noise, no encoder): after the fit nothing is left,
+        // so each gain is the before-model's RMSE over its samples; by hand over the moving ones
+        let (mut sm, mut nm) = (0.0, 0);
+        for (seg, p) in segs
+            .iter()
+            .zip(super::super::fit::predict_all(&before, &disc, &segs))
+        {
+            for i in 1..p.len() {
+                if (seg.measured[i] - seg.measured[i - 1]).abs() / disc.control_dt > 0.2 {
+                    sm += (p[i] - seg.measured[i]).powi(2);
+                    nm += 1;
+                }
+            }
+        }
+        assert!(nm > 10 && nm < n / 4, "{nm} moving samples of {n}");
+        assert!(
+            (moving - rmse_deg(sm, nm)).abs() < 1e-12,
+            "{moving} vs {}",
+            rmse_deg(sm, nm)
+        );
+        // the still 80 % dilutes the overall gain more than twice
+        assert!(
+            moving > 2.0 * overall,
+            "moving {moving}° overall {overall}°"
+        );
+        // every other effect (a velocity limit, a gain) is judged overall
+        for eff in [Effect::VelocityLimit, Effect::Gain] {
+            let g = heldout_gain(eff, &before, &segs, &truth, &segs, overall, &disc);
+            assert_eq!(g, overall);
+        }
+        // readings that never move leave no moving sample: the overall gain stands
+        let still: Vec<Segment> = segs
+            .iter()
+            .map(|s| Segment {
+                measured: vec![0.0; s.measured.len()],
+                ..s.clone()
+            })
+            .collect();
+        let h = heldout_gain(Effect::Delay, &before, &still, &truth, &still, 0.123, &disc);
+        assert_eq!(h, 0.123);
     }
 
     #[test]
