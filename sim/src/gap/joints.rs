@@ -225,7 +225,6 @@ fn acts_in_motion(eff: Effect) -> bool {
 /// Otherwise the time a recording holds a joint still, which says nothing of such an effect,
 /// dilutes its gain by a share that depends on the commands alone. With no moving sample the
 /// gain is the overall one.
-#[allow(clippy::too_many_arguments)]
 fn heldout_gain(
     eff: Effect,
     before: &JointModel,
