@@ -400,16 +400,31 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
                 } else {
                     "—".to_string()
                 },
-                if c.passed
-                    && j.steps
-                        .iter()
-                        .any(|s| s.effect == c.effect && s.common == c.robot_wide)
                 {
-                    "✓ added".to_string()
-                } else if c.passed {
-                    "✓ passed; another effect that fits better was added".to_string()
-                } else {
-                    c.why_not.join("; ")
+                    // play's two placements are two candidates
+                    let same_place = |s: &nao_kick_sim::gap::joints::Step| {
+                        c.effect != Effect::Backlash
+                            || s.model
+                                .effects
+                                .backlash
+                                .as_ref()
+                                .is_some_and(|b| b.after_motor)
+                                == c.after_motor
+                    };
+                    let added = j
+                        .steps
+                        .iter()
+                        .find(|s| s.effect == c.effect && s.common == c.robot_wide);
+                    if c.passed && added.is_some_and(same_place) {
+                        "✓ added".to_string()
+                    } else if c.passed && added.is_some() {
+                        "✓ passed; the play placed the other way fits better and was added"
+                            .to_string()
+                    } else if c.passed {
+                        "✓ passed; another effect that fits better was added".to_string()
+                    } else {
+                        c.why_not.join("; ")
+                    }
                 }
             );
         }

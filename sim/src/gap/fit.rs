@@ -292,6 +292,38 @@ pub fn fit(
     spec: FitSpec,
     seed: u64,
 ) -> (JointModel, f64) {
+    fit_placed(base, disc, segs, spec, seed, None)
+}
+
+/// [`fit`] of play (`spec.effect` = backlash, on a model without play) at one placement only:
+/// before the servo (`after_motor` false) or between the motor and the link. The two placements
+/// are two structures, which the search judges as two candidates; [`fit`] is the better of the
+/// two in training, with the same starts and seeds.
+pub fn fit_play_at(
+    base: &JointModel,
+    disc: &Discretisation,
+    segs: &[Segment],
+    spec: FitSpec,
+    seed: u64,
+    after_motor: bool,
+) -> (JointModel, f64) {
+    fit_placed(base, disc, segs, spec, seed, Some(after_motor))
+}
+
+/// Whether a play fit of `spec` on `base` may place the play either way (then
+/// [`fit_play_at`] fits one placement).
+pub fn play_placements(base: &JointModel, spec: FitSpec) -> bool {
+    spec.effect == Some(Effect::Backlash) && !base_has(base, spec.effect)
+}
+
+fn fit_placed(
+    base: &JointModel,
+    disc: &Discretisation,
+    segs: &[Segment],
+    spec: FitSpec,
+    seed: u64,
+    place: Option<bool>,
+) -> (JointModel, f64) {
     let fit_delay = spec.delay || spec.effect == Some(Effect::Delay);
     // a free dead time starts from a scan over whole ticks with the motor refitted at each (a
     // lag can mimic part of a dead time, so the cost has one valley per tick)
@@ -355,6 +387,9 @@ pub fn fit(
         .flat_map(|w| places.iter().map(move |a| (w, a)))
         .enumerate()
     {
+        if place.is_some_and(|p| p != after) {
+            continue;
+        }
         let mut m = start.clone();
         if spec.effect == Some(Effect::Backlash) {
             m.effects.backlash = Some(Backlash {
@@ -691,6 +726,43 @@ mod tests {
         );
         assert_t_within(&m, &truth, 0.02);
         assert!((s - sse(&m, &disc, &segs).0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_play_fit_is_the_better_in_training_of_its_two_placements_fitted_apart() {
+        // the truth has 0.03 rad of play between the motor and the link
+        let disc = Discretisation::default();
+        let base = JointModel::plain(default_motor_params()[&Joint::LKneePitch]);
+        let mut truth = base.clone();
+        truth.effects.backlash = Some(Backlash {
+            enabled: true,
+            width_rad: 0.03,
+            after_motor: true,
+        });
+        let segs = segments(&truth, 0.0);
+        let spec = FitSpec {
+            delay: false,
+            effect: Some(Effect::Backlash),
+            refit_delay: false,
+        };
+        assert!(play_placements(&base, spec));
+        assert!(
+            !play_placements(&truth, spec),
+            "a model with play keeps its placement"
+        );
+        let placed = |after: bool| {
+            let (m, s) = fit_play_at(&base, &disc, &segs, spec, 5, after);
+            let b = m.effects.backlash.clone().expect("play fitted");
+            assert_eq!(b.after_motor, after);
+            (m, s, b.width_rad)
+        };
+        let (before, after) = (placed(false), placed(true));
+        let (m, s) = fit(&base, &disc, &segs, spec, 5);
+        let best = if after.1 < before.1 { &after } else { &before };
+        assert_eq!(m, best.0);
+        assert_eq!(s, best.1);
+        // the right placement recovers the width (5 %: CMA-ES's stopping rule on noiseless data)
+        assert!((after.2 / 0.03 - 1.0).abs() < 0.05, "width {}", after.2);
     }
 
     #[test]

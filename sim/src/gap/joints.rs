@@ -1262,23 +1262,34 @@ fn search_joint(
         }
         let mut best: Option<(f64, Step)> = None;
         let mut near: Option<(f64, Step)> = None;
-        let mut passed_models: Vec<(Effect, JointModel)> = vec![];
-        for (k, eff) in Effect::ALL.into_iter().enumerate() {
+        let mut passed_models: Vec<(Effect, f64, JointModel)> = vec![];
+        // play before the servo and play after the motor are two structures: two candidates,
+        // chosen between by held-out error like any two effects
+        let variants = Effect::ALL.into_iter().enumerate().flat_map(|(k, eff)| {
+            let spec = FitSpec {
+                delay: false,
+                effect: Some(eff),
+                refit_delay: delay_found,
+            };
+            let places: &[Option<bool>] = if super::fit::play_placements(&current, spec) {
+                &[Some(false), Some(true)]
+            } else {
+                &[None]
+            };
+            places.iter().map(move |&p| (k, eff, spec, p))
+        });
+        for (k, eff, spec, place) in variants {
             // each effect once; the joint's own dead time may still depart from a common one
             if steps.iter().any(|s| s.effect == eff && !s.common) {
                 continue;
             }
-            let (m1, s1) = fit(
-                &current,
-                disc,
-                &d.train,
-                FitSpec {
-                    delay: false,
-                    effect: Some(eff),
-                    refit_delay: delay_found,
-                },
-                joint_seed(opts.seed, d.joint, 10 + 10 * round as u64 + k as u64),
-            );
+            let fit_seed = joint_seed(opts.seed, d.joint, 10 + 10 * round as u64 + k as u64);
+            let (m1, s1) = match place {
+                Some(after) => {
+                    super::fit::fit_play_at(&current, disc, &d.train, spec, fit_seed, after)
+                }
+                None => fit(&current, disc, &d.train, spec, fit_seed),
+            };
             // a joint-specific dead time is a finding only when it departs from the robot's
             let params = eff.params_of(&m1);
             let (t1, _) = sse(&m1, disc, &d.test);
@@ -1311,7 +1322,7 @@ fn search_joint(
             let nearly =
                 !passed && departs && dbic < -opts.bic_threshold && ratio <= opts.second_look_ratio;
             if passed {
-                passed_models.push((eff, m1.clone()));
+                passed_models.push((eff, ratio, m1.clone()));
             }
             if passed || nearly {
                 // choose by held-out error with the parameter penalty
@@ -1359,7 +1370,11 @@ fn search_joint(
             let mine = (step.heldout_sse_after / step.heldout_sse_before.max(1e-300)).sqrt();
             if r.heldout_ratio <= 1.15 * mine {
                 step.runner_up = Some((r.effect, r.heldout_ratio));
-                step.alternative = passed_models.iter().find(|(e, _)| *e == r.effect).cloned();
+                step.alternative = passed_models
+                    .iter()
+                    .filter(|(e, _, _)| *e == r.effect)
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .map(|(e, _, m)| (*e, m.clone()));
             }
         }
         if delay_found {
