@@ -607,6 +607,17 @@ pub fn analyse_with_progress(
                         (last.heldout_sse_after / before.max(1e-300)).sqrt(),
                     ));
                     last.replayed = Some((last.effect, other, kept, apart));
+                    // with the training ΔBIC this effect's own fit gave in the search
+                    let placed = play_after_motor(e, &m1);
+                    if let Some(c) = r.candidates.iter().rev().find(|c| {
+                        c.effect == e
+                            && c.passed
+                            && !c.second_look
+                            && !c.robot_wide
+                            && c.after_motor == placed
+                    }) {
+                        last.delta_bic = c.delta_bic;
+                    }
                     last.effect = e;
                     last.params = e.params_of(&m1);
                     last.heldout_sse_after = t1;
