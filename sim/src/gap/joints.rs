@@ -65,6 +65,9 @@ pub struct Step {
     /// multiples) with the effect, and the held-out RMSE (deg) of the replayed joint without and
     /// with it.
     pub on_robot: Option<(f64, f64, f64, f64)>,
+    /// Held-out RMSE (deg) before → after as the step was judged when it was found, when a later
+    /// multibody term (the robot with the effects found) has replaced that of the search.
+    pub found_heldout_rmse: Option<(f64, f64)>,
     /// The model after the step.
     #[serde(skip)]
     pub model: JointModel,
@@ -957,6 +960,11 @@ fn refit_on(
     r.calibrated = pair(&r.models[1], disc, d);
     let mut before = sse(&r.models[1], disc, &d.test).0;
     for st in r.steps.iter_mut() {
+        let n = st.heldout_n;
+        st.found_heldout_rmse.get_or_insert((
+            rmse_deg(st.heldout_sse_before, n),
+            rmse_deg(st.heldout_sse_after, n),
+        ));
         st.model = refit(&st.model);
         st.heldout_sse_before = before;
         st.heldout_sse_after = sse(&st.model, disc, &d.test).0;
@@ -1239,6 +1247,7 @@ fn search_joint(
                 alternative: None,
                 replayed: None,
                 on_robot: None,
+                found_heldout_rmse: None,
                 model: c.model.clone(),
             });
             current = c.model.clone();
@@ -1361,6 +1370,7 @@ fn search_joint(
                             alternative: None,
                             replayed: None,
                             on_robot: None,
+                            found_heldout_rmse: None,
                             model: m1,
                         },
                     ));
@@ -1608,7 +1618,7 @@ fn assemble(
             )
         } else {
             format!(
-            "{}: {}; fitted {}{} cuts its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}{}{}",
+            "{}: {}; fitted {}{} {} its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}{}{}{}",
             results[j0].joint.name(),
             results[j0].features_before.summary(),
             st.params
@@ -1621,9 +1631,24 @@ fn assemble(
                 (Some(_), Effect::Backlash) => " (play before the servo)",
                 _ => "",
             },
+            if st.heldout_sse_after < st.heldout_sse_before {
+                "cuts"
+            } else {
+                "does not cut"
+            },
             rmse_deg(st.heldout_sse_before, st.heldout_n),
             rmse_deg(st.heldout_sse_after, st.heldout_n),
             st.delta_bic,
+            match st.found_heldout_rmse {
+                // the search judged it with the term of the robot as calibrated (or, on a second
+                // look, with the candidate); the final term is that of the robot with the effects
+                // found
+                Some((b, a)) if st.heldout_sse_after >= st.heldout_sse_before => format!(
+                    " with the final multibody term (the robot with the effects found); it was \
+                     found with the search's term, where it cut {b:.2}° → {a:.2}°"
+                ),
+                _ => String::new(),
+            },
             match (st.replayed, st.runner_up, st.on_robot) {
                 (_, _, Some((kp, kd, without, with))) => format!(
                     "; judged again on the simulated robot with its servo fitted to the readings \
