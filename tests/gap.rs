@@ -498,7 +498,9 @@ fn a_finding_that_the_final_term_does_not_bear_out_says_so_with_what_it_cut_when
         step.heldout_sse_before,
         step.heldout_sse_after
     );
-    let (b, af) = step.found_heldout_rmse.expect("judged again on the final term");
+    let (b, af) = step
+        .found_heldout_rmse
+        .expect("judged again on the final term");
     assert!(af < b, "found without a cut: {b} → {af}");
     let f = a
         .report
@@ -509,7 +511,8 @@ fn a_finding_that_the_final_term_does_not_bear_out_says_so_with_what_it_cut_when
     assert!(f.heldout_rmse_after >= f.heldout_rmse_before);
     assert!(
         f.evidence.contains("does not cut its held-out RMSE")
-            && f.evidence.contains(&format!("where it cut {b:.2}° → {af:.2}°")),
+            && f.evidence
+                .contains(&format!("where it cut {b:.2}° → {af:.2}°")),
         "{}",
         f.evidence
     );
