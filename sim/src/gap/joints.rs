@@ -53,10 +53,10 @@ pub struct Step {
     /// Accepted on a second look, with the multibody term of a robot that has the effect
     /// (`GapOptions::second_look_ratio`).
     pub second_look: bool,
-    /// The runner-up's fitted model, when it explains the data nearly as well: both are
-    /// replayed on the robot before one is kept (`analyse`).
+    /// The runner-up's fitted model and its training ΔBIC, when it explains the data nearly as
+    /// well: both are replayed on the robot before one is kept (`analyse`).
     #[serde(skip)]
-    pub alternative: Option<(Effect, JointModel)>,
+    pub alternative: Option<(Effect, JointModel, f64)>,
     /// The runner-up and this effect each replayed on the model's robot: the other effect, the
     /// held-out RMSE (deg) with this effect and with the other, and how far apart the two
     /// models' predictions of the held-out readings are (RMS, deg).
@@ -483,7 +483,7 @@ pub fn analyse_with_progress(
                 let Some(last) = r.steps.last_mut() else {
                     continue;
                 };
-                let Some((e, m)) = last.alternative.clone() else {
+                let Some((e, m, _)) = last.alternative.clone() else {
                     continue;
                 };
                 last.effect = e;
@@ -582,7 +582,7 @@ pub fn analyse_with_progress(
                 let Some(last) = r.steps.last_mut() else {
                     continue;
                 };
-                let Some((e, m)) = last.alternative.take() else {
+                let Some((e, m, alt_dbic)) = last.alternative.take() else {
                     continue;
                 };
                 let (m1, s1) = fit(
@@ -611,16 +611,7 @@ pub fn analyse_with_progress(
                     ));
                     last.replayed = Some((last.effect, other, kept, apart));
                     // with the training ΔBIC this effect's own fit gave in the search
-                    let placed = play_after_motor(e, &m1);
-                    if let Some(c) = r.candidates.iter().rev().find(|c| {
-                        c.effect == e
-                            && c.passed
-                            && !c.second_look
-                            && !c.robot_wide
-                            && c.after_motor == placed
-                    }) {
-                        last.delta_bic = c.delta_bic;
-                    }
+                    last.delta_bic = alt_dbic;
                     last.effect = e;
                     last.params = e.params_of(&m1);
                     last.heldout_sse_after = t1;
@@ -1282,7 +1273,8 @@ fn search_joint(
         }
         let mut best: Option<(f64, Step)> = None;
         let mut near: Option<(f64, Step)> = None;
-        let mut passed_models: Vec<(Effect, f64, JointModel)> = vec![];
+        // (effect, held-out ratio, training ΔBIC, model)
+        let mut passed_models: Vec<(Effect, f64, f64, JointModel)> = vec![];
         // play before the servo and play after the motor are two structures: two candidates,
         // chosen between by held-out error like any two effects
         let variants = Effect::ALL.into_iter().enumerate().flat_map(|(k, eff)| {
@@ -1342,7 +1334,7 @@ fn search_joint(
             let nearly =
                 !passed && departs && dbic < -opts.bic_threshold && ratio <= opts.second_look_ratio;
             if passed {
-                passed_models.push((eff, ratio, m1.clone()));
+                passed_models.push((eff, ratio, dbic, m1.clone()));
             }
             if passed || nearly {
                 // choose by held-out error with the parameter penalty
@@ -1393,9 +1385,9 @@ fn search_joint(
                 step.runner_up = Some((r.effect, r.heldout_ratio));
                 step.alternative = passed_models
                     .iter()
-                    .filter(|(e, _, _)| *e == r.effect)
+                    .filter(|(e, _, _, _)| *e == r.effect)
                     .min_by(|a, b| a.1.total_cmp(&b.1))
-                    .map(|(e, _, m)| (*e, m.clone()));
+                    .map(|(e, _, dbic, m)| (*e, m.clone(), *dbic));
             }
         }
         if delay_found {
