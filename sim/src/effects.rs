@@ -192,6 +192,22 @@ impl EffectSet {
             .map_or(0.0, |o| o.offset_rad)
     }
 
+    /// The effects switched on, the others left out: a switched-off entry (as a model file
+    /// writes one to override its default set) does nothing, and a working model should not
+    /// carry it as if the joint had the effect.
+    pub fn in_force(&self) -> EffectSet {
+        EffectSet {
+            delay: self.delay.clone().filter(|e| e.enabled),
+            velocity_limit: self.velocity_limit.clone().filter(|e| e.enabled),
+            backlash: self.backlash.clone().filter(|e| e.enabled),
+            coulomb_friction: self.coulomb_friction.clone().filter(|e| e.enabled),
+            sensor_offset: self.sensor_offset.clone().filter(|e| e.enabled),
+            gain: self.gain.clone().filter(|e| e.enabled),
+            quantisation: self.quantisation.clone().filter(|e| e.enabled),
+            noise: self.noise.clone().filter(|e| e.enabled),
+        }
+    }
+
     /// `over` merged on top of `self`: every effect `over` names replaces this set's.
     pub fn merged_with(&self, over: &EffectSet) -> EffectSet {
         EffectSet {

@@ -268,7 +268,11 @@ pub fn fit_lag(
 ) -> (JointModel, f64) {
     let (m, s) = fit(base, disc, segs, spec, seed);
     if spec.effect.is_some()
-        || base.effects.sensor_offset.is_some()
+        || base
+            .effects
+            .sensor_offset
+            .as_ref()
+            .is_some_and(|o| o.enabled)
         || !lag_frozen(&m)
         || lag_frozen(base)
     {
@@ -414,8 +418,12 @@ fn fit_placed(
 
 fn base_has(m: &JointModel, e: Option<Effect>) -> bool {
     match e {
-        Some(Effect::Backlash) => m.effects.backlash.is_some(),
-        Some(Effect::CoulombFriction) => m.effects.coulomb_friction.is_some(),
+        Some(Effect::Backlash) => m.effects.backlash.as_ref().is_some_and(|b| b.enabled),
+        Some(Effect::CoulombFriction) => m
+            .effects
+            .coulomb_friction
+            .as_ref()
+            .is_some_and(|c| c.enabled),
         _ => false,
     }
 }
@@ -428,7 +436,11 @@ fn fit_with(
     seed: u64,
     evals_per_param: usize,
 ) -> (JointModel, f64) {
-    let start = start.clone();
+    // a switched-off effect does nothing: the fit neither starts from it nor keeps it
+    let start = JointModel {
+        effects: start.effects.in_force(),
+        ..start.clone()
+    };
     let asym = start.effects.velocity_limit.is_some() || spec.effect == Some(Effect::VelocityLimit);
     let fit_delay = spec.delay || spec.effect == Some(Effect::Delay) || spec.refit_delay;
     // parameter vector: x0 + scale·z
@@ -499,14 +511,7 @@ fn fit_with(
                 .iter()
                 .flatten()
                 .fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-            x0.push(
-                start
-                    .effects
-                    .sensor_offset
-                    .as_ref()
-                    .map_or(0.0, |o| o.offset_rad)
-                    + if n > 0 { s / n as f64 } else { 0.0 },
-            );
+            x0.push(start.effects.offset_rad() + if n > 0 { s / n as f64 } else { 0.0 });
             scale.push(0.01);
         }
         Some(Effect::Gain) => {
@@ -792,5 +797,39 @@ mod tests {
         let b = fit_lag(&truth, &disc, &clean, FitSpec::MOTOR, 3);
         assert_eq!(a.0, b.0);
         assert_eq!(a.1, b.1);
+    }
+
+    #[test]
+    fn an_offset_fit_ignores_an_offset_the_model_has_switched_off() {
+        // readings 0.02 rad above the lag's; the model carries a switched-off 0.3 rad offset (as
+        // a model file writes one to override its default set). The fit starts from the mean
+        // residual of the model as it predicts (without the 0.3 rad) and returns the 0.02 rad;
+        // started 0.3 rad away it could not get there (its steps are 0.01 rad). Tolerance 5 %:
+        // the offset is fitted beside the lag, to CMA-ES's stopping rule.
+        let disc = Discretisation::default();
+        let truth = JointModel::plain(default_motor_params()[&Joint::LAnkleRoll]);
+        let mut segs = segments(&truth, 0.0);
+        for s in &mut segs {
+            for m in &mut s.measured {
+                *m += 0.02;
+            }
+        }
+        let mut base = truth.clone();
+        base.effects.sensor_offset = Some(SensorOffset {
+            enabled: false,
+            offset_rad: 0.3,
+        });
+        let spec = FitSpec {
+            effect: Some(Effect::SensorOffset),
+            ..FitSpec::MOTOR
+        };
+        let (m, _) = fit(&base, &disc, &segs, spec, 3);
+        let o = m.effects.sensor_offset.as_ref().expect("fitted offset");
+        assert!(o.enabled);
+        assert!(
+            (o.offset_rad / 0.02 - 1.0).abs() < 0.05,
+            "offset {}",
+            o.offset_rad
+        );
     }
 }

@@ -163,8 +163,8 @@ impl ModelFile {
                 j.name()
             ))
         })?;
-        let mut effects = self.effects_for(j);
-        if let Some(v) = effects.velocity_limit.clone().filter(|v| v.enabled) {
+        let mut effects = self.effects_for(j).in_force();
+        if let Some(v) = effects.velocity_limit.clone() {
             if v.v_pos_rad_s == v.v_neg_rad_s {
                 motor.v_max_rad_s = v.v_pos_rad_s;
                 effects.velocity_limit = None;
@@ -303,6 +303,34 @@ mod tests {
             "symmetric limit folded into V_max"
         );
         assert!((k.motor.v_max_rad_s - 38.82).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_working_model_leaves_out_the_effects_its_file_switches_off() {
+        let mut m = ModelFile::default_model();
+        let e = m
+            .actuator
+            .joints
+            .entry(Joint::LKneePitch.name().to_string())
+            .or_default();
+        e.sensor_offset = Some(crate::effects::SensorOffset {
+            enabled: false,
+            offset_rad: 0.3,
+        });
+        e.backlash = Some(crate::effects::Backlash {
+            enabled: false,
+            width_rad: 0.02,
+            after_motor: false,
+        });
+        let back = ModelFile::parse(&m.to_toml(), "x.toml").unwrap();
+        let k = back.joint_model(Joint::LKneePitch).unwrap();
+        assert!(k.effects.sensor_offset.is_none() && k.effects.backlash.is_none());
+        assert_eq!(
+            k,
+            ModelFile::default_model()
+                .joint_model(Joint::LKneePitch)
+                .unwrap()
+        );
     }
 
     #[test]
