@@ -69,6 +69,11 @@ pub struct GapArgs {
     /// and its score (`score.json`).
     #[arg(long, conflicts_with_all = ["benchmark", "demo", "measured"])]
     benchmark_case: Option<usize>,
+    /// With --benchmark: reuse the data sets already scored in `DIR/cases/` by a run with the
+    /// same data, seed, options and version (written after each data set), and run only the
+    /// rest. Without it every data set is run and its file rewritten.
+    #[arg(long, requires = "benchmark")]
+    resume: bool,
     /// With --benchmark-case: the effect-free data set of that index instead.
     #[arg(long, requires = "benchmark_case")]
     effect_free: bool,
@@ -98,7 +103,7 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
         ..Default::default()
     };
     if let Some(n) = a.benchmark {
-        return benchmark(cfg, a.source.bench(), n, &opts, &a.out);
+        return benchmark(cfg, a.source.bench(), n, &opts, &a.out, a.resume);
     }
     if let Some(i) = a.benchmark_case {
         return benchmark_case(cfg, a.source.bench(), i, a.effect_free, &opts, &a.out);
@@ -685,8 +690,8 @@ fn misses_section(md: &mut String, source: bench::Source, scores: &[(bool, CaseS
     if misses.is_empty() {
         return;
     }
-    md.push_str("\n| data set | hidden | named |\n|---|---|---|\n");
-    for (free, sc) in misses {
+    md.push_str("\n| data set | hidden | named | what went wrong |\n|---|---|---|---|\n");
+    for (free, sc) in &misses {
         let plants = (source == bench::Source::Independent)
             .then(|| bench::independent_case_at(sc.index, *free, seed).plants);
         let hidden: Vec<String> = sc
@@ -716,9 +721,10 @@ fn misses_section(md: &mut String, source: bench::Source, scores: &[(bool, CaseS
             .iter()
             .map(|(e, js)| format!("{e} on {}", js.join(", ")))
             .collect();
+        let wrong: Vec<String> = bench::misses(sc).iter().map(|m| m.to_string()).collect();
         let _ = writeln!(
             md,
-            "| {}{} | {} | {} |",
+            "| {}{} | {} | {} | {} |",
             sc.index,
             if *free { " (effect-free)" } else { "" },
             if hidden.is_empty() {
@@ -730,9 +736,242 @@ fn misses_section(md: &mut String, source: bench::Source, scores: &[(bool, CaseS
                 "nothing".to_string()
             } else {
                 named.join("; ")
-            }
+            },
+            wrong.join("; ")
         );
     }
+    // the same misses counted by kind, so that a reader sees which confusions dominate
+    let mut kinds: Vec<(String, Vec<String>)> = vec![];
+    for (free, sc) in &misses {
+        for m in bench::misses(sc) {
+            let set = format!("{}{}", sc.index, if *free { " (effect-free)" } else { "" });
+            match kinds.iter_mut().find(|(k, _)| *k == m.kind()) {
+                Some((_, sets)) => sets.push(set),
+                None => kinds.push((m.kind(), vec![set])),
+            }
+        }
+    }
+    kinds.sort_by(|a, b| b.1.len().cmp(&a.1.len()).then(a.0.cmp(&b.0)));
+    md.push_str("\n| kind of miss | joints | data sets |\n|---|---|---|\n");
+    for (k, sets) in &kinds {
+        let mut uniq = sets.clone();
+        uniq.dedup();
+        let _ = writeln!(md, "| {k} | {} | {} |", sets.len(), uniq.join(", "));
+    }
+}
+
+/// The benchmark's counts (the issue's figures).
+struct Totals {
+    /// Data sets with effects, and those exactly right.
+    with_effects: usize,
+    exactly_right: usize,
+    /// Effect-free data sets, and those with a finding.
+    effect_free: usize,
+    free_with_finding: usize,
+    /// Hidden effects, and those named on their own joint.
+    hidden: usize,
+    named: usize,
+    /// Named effects with a recovered parameter, and those within 20 % of the truth.
+    with_param: usize,
+    within_20: usize,
+    /// Data sets with effects whose affected joints' gap shrank at least 3×.
+    shrink_3x: usize,
+    median_shrink: f64,
+    /// Median and longest analysis time over every data set, s.
+    median_s: f64,
+    slowest_s: f64,
+}
+
+fn totals(scores: &[(bool, CaseScore)]) -> Totals {
+    let mut t = Totals {
+        with_effects: 0,
+        exactly_right: 0,
+        effect_free: 0,
+        free_with_finding: 0,
+        hidden: 0,
+        named: 0,
+        with_param: 0,
+        within_20: 0,
+        shrink_3x: 0,
+        median_shrink: f64::NAN,
+        median_s: crate::median(scores.iter().map(|(_, s)| s.analyse_s).collect()),
+        slowest_s: scores.iter().map(|(_, s)| s.analyse_s).fold(0.0, f64::max),
+    };
+    let mut shrinks = vec![];
+    for (free, sc) in scores {
+        if *free {
+            t.effect_free += 1;
+            if !sc.found.is_empty() {
+                t.free_with_finding += 1;
+            }
+            continue;
+        }
+        t.with_effects += 1;
+        if sc.hit {
+            t.exactly_right += 1;
+        }
+        for (h, err) in sc.hidden.iter().zip(&sc.param_error) {
+            t.hidden += 1;
+            if bench::named_on_its_joint(h, &sc.found) {
+                t.named += 1;
+                if let Some(e) = err {
+                    t.with_param += 1;
+                    if *e <= 0.2 {
+                        t.within_20 += 1;
+                    }
+                }
+            }
+        }
+        if sc.shrink >= 3.0 {
+            t.shrink_3x += 1;
+        }
+        shrinks.push(sc.shrink);
+    }
+    t.median_shrink = crate::median(shrinks);
+    t
+}
+
+/// One scored data set of a `--benchmark` run, as `DIR/cases/` keeps it for `--resume`.
+#[derive(Debug, serde::Serialize, serde::Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+struct CaseFile {
+    /// `simulator` or `independent`.
+    source: String,
+    seed: u64,
+    /// What else decides the result: the analysis options (not the thread count, which does
+    /// not change it), the world the simulator's data are recorded in, and the version.
+    fingerprint: String,
+    index: usize,
+    effect_free: bool,
+    found: Vec<(String, Vec<String>)>,
+    hit: bool,
+    param_error: Vec<Option<f64>>,
+    /// None where the run's shrink was not finite (JSON has no NaN).
+    shrink: Option<f64>,
+    analyse_s: f64,
+}
+
+/// FNV-1a of what decides a benchmark data set's result besides its source, seed and index.
+fn case_fingerprint(cfg: &WorldConfig, source: bench::Source, opts: &GapOptions) -> String {
+    let mut o = opts.clone();
+    o.threads = 0;
+    let world = match source {
+        bench::Source::Simulator => format!("{cfg:?}"),
+        bench::Source::Independent => String::new(),
+    };
+    let text = format!("{}|{o:?}|{world}", env!("CARGO_PKG_VERSION"));
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+fn case_path(dir: &Path, index: usize, effect_free: bool) -> PathBuf {
+    dir.join(format!(
+        "{}{index:02}.json",
+        if effect_free { "effect-free-" } else { "" }
+    ))
+}
+
+fn source_key(source: bench::Source) -> &'static str {
+    match source {
+        bench::Source::Simulator => "simulator",
+        bench::Source::Independent => "independent",
+    }
+}
+
+/// Writes one data set's score to `DIR/cases/`.
+fn save_case(
+    path: &Path,
+    source: bench::Source,
+    seed: u64,
+    fingerprint: &str,
+    effect_free: bool,
+    sc: &CaseScore,
+) -> Result<()> {
+    let f = CaseFile {
+        source: source_key(source).to_string(),
+        seed,
+        fingerprint: fingerprint.to_string(),
+        index: sc.index,
+        effect_free,
+        found: sc.found.clone(),
+        hit: sc.hit,
+        param_error: sc.param_error.clone(),
+        shrink: sc.shrink.is_finite().then_some(sc.shrink),
+        analyse_s: sc.analyse_s,
+    };
+    write_atomic(path, serde_json::to_string_pretty(&f)?.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// A data set's score kept by an earlier run, checked against this run and against the data
+/// set's hidden effects (drawn again, not recorded). `Ok(None)`: no file.
+fn load_case(
+    path: &Path,
+    source: bench::Source,
+    seed: u64,
+    fingerprint: &str,
+    index: usize,
+    effect_free: bool,
+    hidden: Vec<nao_kick_sim::gap::synth::HiddenEffect>,
+) -> Result<Option<CaseScore>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
+    let f: CaseFile = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a benchmark data set's score", path.display()))?;
+    let differs = |field: &str, kept: String, now: String| {
+        anyhow::anyhow!(
+            "{}: field `{field}` is {kept}, this run's is {now}: it was written by another \
+             benchmark run; use another --out, or run without --resume",
+            path.display()
+        )
+    };
+    if f.source != source_key(source) {
+        return Err(differs("source", f.source, source_key(source).into()));
+    }
+    if f.seed != seed {
+        return Err(differs("seed", f.seed.to_string(), seed.to_string()));
+    }
+    if f.fingerprint != fingerprint {
+        return Err(differs(
+            "fingerprint (analysis options, world, version)",
+            f.fingerprint,
+            fingerprint.into(),
+        ));
+    }
+    if f.index != index || f.effect_free != effect_free {
+        return Err(differs(
+            "index",
+            format!(
+                "{}{}",
+                if f.effect_free { "effect-free " } else { "" },
+                f.index
+            ),
+            format!("{}{index}", if effect_free { "effect-free " } else { "" }),
+        ));
+    }
+    if f.param_error.len() != hidden.len() || f.hit != bench::is_hit(&hidden, &f.found) {
+        bail!(
+            "{}: its findings do not fit the effects hidden in this data set; delete it to run \
+             the data set again",
+            path.display()
+        );
+    }
+    Ok(Some(CaseScore {
+        index,
+        hidden,
+        found: f.found,
+        hit: f.hit,
+        param_error: f.param_error,
+        shrink: f.shrink.unwrap_or(f64::NAN),
+        analyse_s: f.analyse_s,
+    }))
 }
 
 fn benchmark(
@@ -741,10 +980,16 @@ fn benchmark(
     n: usize,
     opts: &GapOptions,
     out: &Path,
+    resume: bool,
 ) -> Result<()> {
     if n == 0 {
         bail!("--benchmark needs at least one data set");
     }
+    let cases_dir = out.join("cases");
+    std::fs::create_dir_all(&cases_dir)
+        .with_context(|| format!("creating {}", cases_dir.display()))?;
+    let fingerprint = case_fingerprint(cfg, source, opts);
+    let mut reused = 0;
     let n_free = n.div_ceil(3).max(1);
     let total = n + n_free;
     let bar = indicatif::ProgressBar::new(total as u64);
@@ -759,7 +1004,25 @@ fn benchmark(
     for k in 0..total {
         let free = k >= n;
         let idx = if free { k - n } else { k };
-        let (_, _, sc) = bench::inspect_case(cfg, source, idx, free, opts.seed, opts)?;
+        let path = case_path(&cases_dir, idx, free);
+        let kept = if resume {
+            let hidden = bench::hidden_effects(cfg, source, idx, free, opts.seed);
+            load_case(&path, source, opts.seed, &fingerprint, idx, free, hidden)?
+        } else {
+            None
+        };
+        let was_kept = kept.is_some();
+        let sc = match kept {
+            Some(sc) => {
+                reused += 1;
+                sc
+            }
+            None => {
+                let (_, _, sc) = bench::inspect_case(cfg, source, idx, free, opts.seed, opts)?;
+                save_case(&path, source, opts.seed, &fingerprint, free, &sc)?;
+                sc
+            }
+        };
         // (for an effect-free set, "hit" means nothing was named)
         if sc.hit {
             hits += 1;
@@ -767,7 +1030,7 @@ fn benchmark(
         if let Some(clock) = lines.as_mut() {
             clock.line(
                 &format!(
-                    "data set {}/{total} ({}{idx}): {} in {:.1} s; {hits}/{} as expected",
+                    "data set {}/{total} ({}{idx}): {} in {:.1} s{}; {hits}/{} as expected",
                     k + 1,
                     if free { "effect-free " } else { "" },
                     if sc.hit {
@@ -776,6 +1039,11 @@ fn benchmark(
                         "not as expected"
                     },
                     sc.analyse_s,
+                    if was_kept {
+                        " (kept from an earlier run)"
+                    } else {
+                        ""
+                    },
                     k + 1
                 ),
                 true,
@@ -786,12 +1054,18 @@ fn benchmark(
         scores.push((free, sc));
     }
     bar.finish_and_clear();
+    if resume {
+        eprintln!(
+            "{reused} of {total} data sets kept from {}, {} run",
+            cases_dir.display(),
+            total - reused
+        );
+    }
     // table: effect × hit rate × parameter error × gap shrink
     let mut md = String::new();
     let _ = writeln!(md, "Data: {}, seed {}.\n", source_name(source), opts.seed);
     let _ = writeln!(md, "| effect | data sets | named right (effect and joint) | median parameter error | worst parameter error | median gap shrink | worst gap shrink |");
     md.push_str("|---|---|---|---|---|---|---|\n");
-    let mut all_hit = (0, 0);
     for e in Effect::ALL {
         let mut n_e = 0;
         let mut named = 0;
@@ -806,11 +1080,7 @@ fn benchmark(
                     continue;
                 }
                 n_e += 1;
-                let ok = sc
-                    .found
-                    .iter()
-                    .any(|(fe, fj)| fe == e.name() && fj.iter().any(|j| j == h.joint.name()));
-                if ok {
+                if bench::named_on_its_joint(h, &sc.found) {
                     named += 1;
                 }
                 if let Some(p) = sc.param_error[hi] {
@@ -819,14 +1089,6 @@ fn benchmark(
                 shrinks.push(sc.shrink);
             }
         }
-        let med = |mut v: Vec<f64>| {
-            if v.is_empty() {
-                f64::NAN
-            } else {
-                v.sort_by(f64::total_cmp);
-                v[v.len() / 2]
-            }
-        };
         let worst_e = errs.iter().copied().fold(f64::NAN, f64::max);
         let worst_s = shrinks.iter().copied().fold(f64::NAN, f64::min);
         // "—" where no data set has the effect (or none of its parameters was recovered)
@@ -844,36 +1106,38 @@ fn benchmark(
             n_e,
             named,
             n_e,
-            fmt(med(errs), 100.0, " %"),
+            fmt(crate::median(errs), 100.0, " %"),
             fmt(worst_e, 100.0, " %"),
-            fmt(med(shrinks), 1.0, "×"),
+            fmt(crate::median(shrinks), 1.0, "×"),
             fmt(worst_s, 1.0, "×")
         );
     }
-    for (free, sc) in &scores {
-        if !*free {
-            all_hit.1 += 1;
-            if sc.hit {
-                all_hit.0 += 1;
-            }
-        }
-    }
-    let fp = scores
-        .iter()
-        .filter(|(f, s)| *f && !s.found.is_empty())
-        .count();
-    let slow = scores.iter().map(|(_, s)| s.analyse_s).fold(0.0, f64::max);
+    let t = totals(&scores);
     let _ = writeln!(
         md,
-        "\nData sets with effects: {}/{} exactly right (every hidden effect named on its joint, nothing else named). Effect-free data sets with a finding: {}/{}. Slowest analysis {:.1} s on {} threads.",
-        all_hit.0, all_hit.1, fp, n_free, slow, opts.threads
+        "\nData sets with effects: {}/{} exactly right (every hidden effect named on its joint, nothing else named). Effect-free data sets with a finding: {}/{}. Hidden effects named on their joint: {}/{}, and {} of their {} parameters within 20 %. Gap shrink on the affected joints ≥ 3× in {}/{} data sets with effects (median {:.1}×). Analysis median {:.1} s, slowest {:.1} s on {} thread{}.",
+        t.exactly_right,
+        t.with_effects,
+        t.free_with_finding,
+        t.effect_free,
+        t.named,
+        t.hidden,
+        t.within_20,
+        t.with_param,
+        t.shrink_3x,
+        t.with_effects,
+        t.median_shrink,
+        t.median_s,
+        t.slowest_s,
+        opts.threads,
+        if opts.threads == 1 { "" } else { "s" }
     );
     misses_section(&mut md, source, &scores, opts.seed);
     println!("{md}");
     let js = serde_json::json!({
         "cases": scores.iter().map(|(free, s)| serde_json::json!({"effect_free": free, "score": s})).collect::<Vec<_>>(),
-        "exactly_right": all_hit.0, "with_effects": all_hit.1,
-        "effect_free_with_finding": fp, "effect_free": n_free, "source": source,
+        "exactly_right": t.exactly_right, "with_effects": t.with_effects,
+        "effect_free_with_finding": t.free_with_finding, "effect_free": t.effect_free, "source": source,
     });
     write_atomic(
         &out.join("benchmark.json"),
@@ -886,6 +1150,117 @@ fn benchmark(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `--resume` takes a data set's kept score back only from a run of the same benchmark: the
+    /// same source, seed and options, the same data set, findings that fit its hidden effects;
+    /// anything else is an error naming the file and the field.
+    #[test]
+    fn a_kept_benchmark_score_is_reused_only_by_a_run_of_the_same_benchmark() {
+        let dir = tempfile::tempdir().unwrap();
+        let cfg = WorldConfig::embedded();
+        let src = bench::Source::Independent;
+        let opts = GapOptions::default();
+        let fp = case_fingerprint(&cfg, src, &opts);
+        let hidden = bench::hidden_effects(&cfg, src, 3, false, 7);
+        let found: Vec<(String, Vec<String>)> = hidden
+            .iter()
+            .map(|h| {
+                (
+                    h.effect.name().to_string(),
+                    vec![h.joint.name().to_string()],
+                )
+            })
+            .collect();
+        let sc = CaseScore {
+            index: 3,
+            hidden: hidden.clone(),
+            found,
+            hit: true,
+            param_error: vec![Some(0.05); hidden.len()],
+            shrink: 6.5,
+            analyse_s: 12.0,
+        };
+        let path = case_path(dir.path(), 3, false);
+        let load = |seed: u64, fp: &str, index: usize, free: bool| {
+            let h = bench::hidden_effects(&cfg, src, index, free, seed);
+            load_case(&path, src, seed, fp, index, free, h)
+        };
+        assert!(load(7, &fp, 3, false).unwrap().is_none(), "no file yet");
+        save_case(&path, src, 7, &fp, false, &sc).unwrap();
+        let back = load(7, &fp, 3, false).unwrap().expect("kept");
+        assert_eq!(
+            (
+                &back.found,
+                back.hit,
+                &back.param_error,
+                back.shrink,
+                back.analyse_s
+            ),
+            (&sc.found, sc.hit, &sc.param_error, sc.shrink, sc.analyse_s)
+        );
+        assert_eq!(back.hidden, hidden);
+        // the thread count does not change a result, so it does not change the fingerprint
+        let two = GapOptions {
+            threads: 2,
+            ..opts.clone()
+        };
+        assert_eq!(case_fingerprint(&cfg, src, &two), fp);
+        let other = GapOptions {
+            multibody: !opts.multibody,
+            ..opts.clone()
+        };
+        let other_fp = case_fingerprint(&cfg, src, &other);
+        assert_ne!(other_fp, fp);
+        let err = |r: Result<Option<CaseScore>>| format!("{:#}", r.expect_err("must refuse"));
+        let e = err(load(8, &fp, 3, false));
+        assert!(e.contains(&path.display().to_string()), "{e}");
+        assert!(e.contains("`seed` is 7, this run's is 8"), "{e}");
+        assert!(err(load(7, &other_fp, 3, false)).contains("fingerprint"));
+        let e = err(load_case(
+            &path,
+            bench::Source::Simulator,
+            7,
+            &fp,
+            3,
+            false,
+            hidden.clone(),
+        ));
+        assert!(e.contains("`source` is independent"), "{e}");
+        assert!(err(load(7, &fp, 3, true)).contains("`index` is 3"));
+        // a score whose findings do not fit the data set's hidden effects
+        let wrong = CaseScore {
+            hit: false,
+            ..sc.clone()
+        };
+        save_case(&path, src, 7, &fp, false, &wrong).unwrap();
+        assert!(err(load(7, &fp, 3, false)).contains("do not fit the effects hidden"));
+        // a file that is not a score, and one with an unknown field
+        std::fs::write(&path, "{\"source\": 1}").unwrap();
+        assert!(err(load(7, &fp, 3, false)).contains("not a benchmark data set's score"));
+        let mut v: serde_json::Value = serde_json::from_str(
+            &serde_json::to_string(&CaseFile {
+                source: "independent".into(),
+                seed: 7,
+                fingerprint: fp.clone(),
+                index: 3,
+                effect_free: false,
+                found: sc.found.clone(),
+                hit: true,
+                param_error: sc.param_error.clone(),
+                shrink: None,
+                analyse_s: 1.0,
+            })
+            .unwrap(),
+        )
+        .unwrap();
+        v["extra"] = serde_json::json!(1);
+        std::fs::write(&path, v.to_string()).unwrap();
+        assert!(err(load(7, &fp, 3, false)).contains("unknown field"));
+        // a shrink JSON could not hold comes back as the run had it, not as a number
+        v.as_object_mut().unwrap().remove("extra");
+        std::fs::write(&path, v.to_string()).unwrap();
+        assert!(load(7, &fp, 3, false).unwrap().unwrap().shrink.is_nan());
+    }
 
     /// A miss of the independent benchmark is listed with what was hidden, what was named and
     /// the hidden joint's true damping, which decides whether friction can be told from play.
@@ -939,13 +1314,102 @@ mod tests {
             "{row}"
         );
         assert!(row.contains(&format!("D {d:.2}")), "{row}");
+        let j = friction.joint.name();
+        // the set's second hidden effect (a gain) was named nowhere
+        let gain = case
+            .hidden
+            .iter()
+            .find(|h| h.effect == Effect::Gain)
+            .expect("set 15 hides a gain too");
         assert!(
-            row.ends_with(&format!("backlash on {} |", friction.joint.name())),
+            row.ends_with(&format!(
+                "| backlash on {j} | coulomb_friction on {j} named as backlash; gain on {} not found |",
+                gain.joint.name()
+            )),
             "{row}"
+        );
+        // and counted by kind under the table
+        assert!(
+            md.contains("| coulomb_friction named as backlash | 1 | 15 |")
+                && md.contains("| gain not found | 1 | 15 |"),
+            "{md}"
         );
         // a data set that came out as expected adds nothing
         let mut none = String::new();
         misses_section(&mut none, bench::Source::Simulator, &[], 1);
         assert!(none.is_empty());
+    }
+
+    /// The summary's counts: effects named on their joint, parameters within 20 % of those,
+    /// shrinks of 3× or more, over data sets with effects only.
+    #[test]
+    fn the_benchmark_totals_count_named_effects_close_parameters_and_shrinks() {
+        use nao_kick_sim::gap::synth::HiddenEffect;
+        let h = |effect, joint| HiddenEffect {
+            effect,
+            joint,
+            params: vec![],
+        };
+        let sc = |hidden: Vec<HiddenEffect>, found: Vec<(&str, &str)>, err, shrink, s| CaseScore {
+            index: 0,
+            param_error: err,
+            found: found
+                .into_iter()
+                .map(|(e, j)| (e.to_string(), vec![j.to_string()]))
+                .collect(),
+            hit: false,
+            hidden,
+            shrink,
+            analyse_s: s,
+        };
+        let scores = vec![
+            // two hidden, both named; one parameter 25 % off
+            (
+                false,
+                sc(
+                    vec![
+                        h(Effect::Delay, Joint::LKneePitch),
+                        h(Effect::Gain, Joint::LHipRoll),
+                    ],
+                    vec![("delay", "LKneePitch"), ("gain", "LHipRoll")],
+                    vec![Some(0.05), Some(0.25)],
+                    4.0,
+                    10.0,
+                ),
+            ),
+            // named on the wrong joint: not found, its parameter not counted
+            (
+                false,
+                sc(
+                    vec![h(Effect::Backlash, Joint::RAnklePitch)],
+                    vec![("backlash", "RAnkleRoll")],
+                    vec![Some(0.01)],
+                    1.5,
+                    30.0,
+                ),
+            ),
+            // an effect-free set: its finding counts as one, its shrink nowhere
+            (
+                true,
+                sc(
+                    vec![],
+                    vec![("sensor_offset", "LHipRoll")],
+                    vec![],
+                    1.0,
+                    20.0,
+                ),
+            ),
+        ];
+        let mut scores = scores;
+        scores[0].1.hit = true;
+        let t = totals(&scores);
+        assert_eq!((t.exactly_right, t.with_effects), (1, 2));
+        assert_eq!((t.free_with_finding, t.effect_free), (1, 1));
+        assert_eq!(t.slowest_s, 30.0);
+        assert_eq!((t.hidden, t.named), (3, 2));
+        assert_eq!((t.with_param, t.within_20), (2, 1));
+        assert_eq!(t.shrink_3x, 1);
+        assert_eq!(t.median_shrink, 2.75);
+        assert_eq!(t.median_s, 20.0);
     }
 }

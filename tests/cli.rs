@@ -7,6 +7,13 @@ fn nao_kick() -> Command {
     Command::new(env!("CARGO_BIN_EXE_nao-kick"))
 }
 
+/// Runs a command that must fail; what it wrote to stderr.
+fn failure_stderr(c: &mut Command) -> String {
+    let o = c.output().unwrap();
+    assert!(!o.status.success(), "the command should have failed");
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
 fn read_json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
@@ -78,15 +85,13 @@ fn a_bad_world_config_fails_clearly_and_writes_nothing() {
     )
     .unwrap();
     let out = dir.path().join("run");
-    let o = nao_kick()
-        .arg("--world")
-        .arg(&cfg)
-        .args(["stand", "--out"])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = failure_stderr(
+        nao_kick()
+            .arg("--world")
+            .arg(&cfg)
+            .args(["stand", "--out"])
+            .arg(&out),
+    );
     assert!(
         err.contains("bad.toml") && err.contains("grass_height"),
         "{err}"
@@ -145,15 +150,13 @@ fn dmp_imitate_rejects_a_broken_demo_with_its_line() {
         "t,x,y,z\n0,0,0,0\n0.01,1,0,0\n0.02,nan,0,0\n0.03,1,0,0\n0.04,1,0,0\n",
     )
     .unwrap();
-    let o = nao_kick()
-        .args(["dmp", "imitate", "--demo"])
-        .arg(&demo)
-        .arg("--out")
-        .arg(dir.path().join("o"))
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = failure_stderr(
+        nao_kick()
+            .args(["dmp", "imitate", "--demo"])
+            .arg(&demo)
+            .arg("--out")
+            .arg(dir.path().join("o")),
+    );
     assert!(err.contains("d.csv") && err.contains("line 4"), "{err}");
     assert!(!dir.path().join("o").exists());
 }
@@ -225,15 +228,13 @@ fn motor_tools_reject_a_bad_recording_with_line_and_column() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("bad.csv");
     std::fs::write(&data, "trial,time_s,joint,command_rad,measured_rad\n0,0.00,LKneePitch,0.1,0.1\n0,0.01,LElbow,0.1,0.1\n").unwrap();
-    let o = nao_kick()
-        .args(["motor", "fit", "--data"])
-        .arg(&data)
-        .arg("--out")
-        .arg(dir.path().join("o"))
-        .output()
-        .unwrap();
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = failure_stderr(
+        nao_kick()
+            .args(["motor", "fit", "--data"])
+            .arg(&data)
+            .arg("--out")
+            .arg(dir.path().join("o")),
+    );
     assert!(
         err.contains("bad.csv") && err.contains("line 3") && err.contains("joint"),
         "{err}"
@@ -506,16 +507,14 @@ fn gap_bad_measured_files_get_errors_that_name_the_line() {
         let p = dir.path().join(format!("bad{i}.csv"));
         std::fs::write(&p, text).unwrap();
         let out = dir.path().join(format!("out{i}"));
-        let o = nao_kick()
-            .env("RUST_BACKTRACE", "0")
-            .args(["gap", "--measured"])
-            .arg(&p)
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
-        assert!(!o.status.success());
-        let err = String::from_utf8_lossy(&o.stderr);
+        let err = failure_stderr(
+            nao_kick()
+                .env("RUST_BACKTRACE", "0")
+                .args(["gap", "--measured"])
+                .arg(&p)
+                .arg("--out")
+                .arg(&out),
+        );
         assert!(
             err.contains(&format!("bad{i}.csv"))
                 && err.contains(line)
@@ -524,4 +523,62 @@ fn gap_bad_measured_files_get_errors_that_name_the_line() {
         );
         assert!(!out.join("report.json").exists());
     }
+}
+
+/// A benchmark run keeps each data set's score as it goes, so that `--resume` after a stop runs
+/// only the data sets not yet scored, and ends with the table the whole run gives.
+#[test]
+fn gap_benchmark_resume_runs_only_the_data_sets_not_yet_scored_and_gives_the_same_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bench");
+    let run = |resume: bool| {
+        let mut c = nao_kick();
+        c.args(["gap", "--benchmark", "1", "--out"]).arg(&out);
+        if resume {
+            c.arg("--resume");
+        }
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        (
+            String::from_utf8_lossy(&o.stdout).to_string(),
+            String::from_utf8_lossy(&o.stderr).to_string(),
+        )
+    };
+    let (table, _) = run(false);
+    let whole = read_json(&out.join("benchmark.json"));
+    let cases = out.join("cases");
+    assert!(cases.join("00.json").is_file() && cases.join("effect-free-00.json").is_file());
+    // nothing left to run: the same table, times included
+    let (again, err) = run(true);
+    assert!(err.contains("2 of 2 data sets kept"), "{err}");
+    assert_eq!(again, table);
+    assert_eq!(read_json(&out.join("benchmark.json")), whole);
+    // as after a stop during the effect-free data set: it alone is run again, to the same score
+    std::fs::remove_file(cases.join("effect-free-00.json")).unwrap();
+    let (_, err) = run(true);
+    assert!(err.contains("1 of 2 data sets kept"), "{err}");
+    let mut resumed = read_json(&out.join("benchmark.json"));
+    let mut whole = whole;
+    for v in [&mut resumed, &mut whole] {
+        v["cases"][1]["score"]["analyse_s"] = serde_json::Value::Null;
+    }
+    assert_eq!(resumed, whole);
+    // another seed's run does not take these scores
+    let err = failure_stderr(
+        nao_kick()
+            .args([
+                "gap",
+                "--benchmark",
+                "1",
+                "--resume",
+                "--seed",
+                "2",
+                "--out",
+            ])
+            .arg(&out),
+    );
+    assert!(
+        err.contains("00.json") && err.contains("`seed` is 1"),
+        "{err}"
+    );
 }

@@ -59,6 +59,27 @@ pub fn param_error(h: &HiddenEffect, found: &[(&'static str, f64)]) -> Option<f6
     }
 }
 
+/// Whether `found` names the hidden effect `h` on `h`'s joint.
+pub fn named_on_its_joint(h: &HiddenEffect, found: &[(String, Vec<String>)]) -> bool {
+    found
+        .iter()
+        .any(|(e, js)| e == h.effect.name() && js.iter().any(|j| j == h.joint.name()))
+}
+
+/// Every hidden effect named on its joint, and nothing else named: the benchmark's "exactly
+/// right".
+pub fn is_hit(hidden: &[HiddenEffect], found: &[(String, Vec<String>)]) -> bool {
+    let all_hidden_named = hidden.iter().all(|h| named_on_its_joint(h, found));
+    let nothing_else = found.iter().all(|(fe, fj)| {
+        fj.iter().all(|j| {
+            hidden
+                .iter()
+                .any(|h| h.effect.name() == fe && h.joint.name() == j)
+        })
+    });
+    all_hidden_named && nothing_else
+}
+
 /// Scores an analysis against the hidden effects.
 pub fn score(index: usize, hidden: &[HiddenEffect], a: &Analysis, analyse_s: f64) -> CaseScore {
     let found: Vec<(String, Vec<String>)> = a
@@ -67,21 +88,6 @@ pub fn score(index: usize, hidden: &[HiddenEffect], a: &Analysis, analyse_s: f64
         .iter()
         .map(|f| (f.effect.clone(), f.joints.clone()))
         .collect();
-    let named = |e: &str, j: &str| {
-        found
-            .iter()
-            .any(|(fe, fj)| fe == e && fj.iter().any(|x| x == j))
-    };
-    let all_hidden_named = hidden
-        .iter()
-        .all(|h| named(h.effect.name(), h.joint.name()));
-    let nothing_else = found.iter().all(|(fe, fj)| {
-        fj.iter().all(|j| {
-            hidden
-                .iter()
-                .any(|h| h.effect.name() == fe && h.joint.name() == j)
-        })
-    });
     let param_error = hidden
         .iter()
         .map(|h| {
@@ -100,8 +106,8 @@ pub fn score(index: usize, hidden: &[HiddenEffect], a: &Analysis, analyse_s: f64
     CaseScore {
         index,
         hidden: hidden.to_vec(),
+        hit: is_hit(hidden, &found),
         found,
-        hit: all_hidden_named && nothing_else,
         param_error,
         shrink: if hidden.is_empty() || after <= 0.0 {
             1.0
@@ -110,6 +116,147 @@ pub fn score(index: usize, hidden: &[HiddenEffect], a: &Analysis, analyse_s: f64
         },
         analyse_s,
     }
+}
+
+/// One way a data set's answer departs from what was hidden, on one joint.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Miss {
+    /// A hidden effect that nothing was named for on its joint.
+    NotFound {
+        /// The hidden effect.
+        effect: &'static str,
+        /// Its joint.
+        joint: String,
+    },
+    /// A hidden effect named as another effect (or others) on its joint.
+    NamedAs {
+        /// The hidden effect.
+        hidden: &'static str,
+        /// What was named there instead (" + " between several).
+        named: String,
+        /// The joint.
+        joint: String,
+    },
+    /// An effect named beside the hidden one, which was named on its joint too.
+    Extra {
+        /// The effect named in addition.
+        effect: String,
+        /// The joint.
+        joint: String,
+    },
+    /// An effect named on a joint where nothing was hidden.
+    Spurious {
+        /// The effect named.
+        effect: String,
+        /// The joint.
+        joint: String,
+    },
+}
+
+impl Miss {
+    /// The kind of miss without its joint, to count misses of one kind over a benchmark.
+    pub fn kind(&self) -> String {
+        match self {
+            Miss::NotFound { effect, .. } => format!("{effect} not found"),
+            Miss::NamedAs { hidden, named, .. } => format!("{hidden} named as {named}"),
+            Miss::Extra { effect, .. } => format!("{effect} named beside the hidden effect"),
+            Miss::Spurious { effect, .. } => format!("{effect} where nothing was hidden"),
+        }
+    }
+
+    /// The joint it is on.
+    pub fn joint(&self) -> &str {
+        match self {
+            Miss::NotFound { joint, .. }
+            | Miss::NamedAs { joint, .. }
+            | Miss::Extra { joint, .. }
+            | Miss::Spurious { joint, .. } => joint,
+        }
+    }
+}
+
+impl std::fmt::Display for Miss {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Miss::NotFound { effect, joint } => write!(f, "{effect} on {joint} not found"),
+            Miss::NamedAs {
+                hidden,
+                named,
+                joint,
+            } => write!(f, "{hidden} on {joint} named as {named}"),
+            Miss::Extra { effect, joint } => {
+                write!(f, "{effect} on {joint} beside the hidden effect")
+            }
+            Miss::Spurious { effect, joint } => {
+                write!(f, "{effect} on {joint}, where nothing was hidden")
+            }
+        }
+    }
+}
+
+/// Every way `sc`'s answer departs from what was hidden, joint by joint: each hidden effect not
+/// named on its joint (not found, or named as something else), then each named effect that was
+/// not hidden (beside a hidden effect that was named too, or where nothing was hidden). An effect
+/// named in place of a hidden one is counted once, as `NamedAs`. Empty exactly when `sc.hit`.
+pub fn misses(sc: &CaseScore) -> Vec<Miss> {
+    let named_on = |j: &str| -> Vec<&str> {
+        sc.found
+            .iter()
+            .filter(|(_, js)| js.iter().any(|x| x == j))
+            .map(|(e, _)| e.as_str())
+            .collect()
+    };
+    let hidden_on = |j: &str| -> Vec<&'static str> {
+        sc.hidden
+            .iter()
+            .filter(|h| h.joint.name() == j)
+            .map(|h| h.effect.name())
+            .collect()
+    };
+    let mut out = vec![];
+    for h in &sc.hidden {
+        let (e, j) = (h.effect.name(), h.joint.name());
+        let named = named_on(j);
+        if named.contains(&e) {
+            continue;
+        }
+        let hidden = hidden_on(j);
+        let instead: Vec<&str> = named.into_iter().filter(|x| !hidden.contains(x)).collect();
+        out.push(if instead.is_empty() {
+            Miss::NotFound {
+                effect: e,
+                joint: j.to_string(),
+            }
+        } else {
+            Miss::NamedAs {
+                hidden: e,
+                named: instead.join(" + "),
+                joint: j.to_string(),
+            }
+        });
+    }
+    for (e, js) in &sc.found {
+        for j in js {
+            let hidden = hidden_on(j);
+            if hidden.contains(&e.as_str()) {
+                continue;
+            }
+            let named = named_on(j);
+            if hidden.is_empty() {
+                out.push(Miss::Spurious {
+                    effect: e.clone(),
+                    joint: j.clone(),
+                });
+            } else if hidden.iter().all(|h| named.contains(h)) {
+                out.push(Miss::Extra {
+                    effect: e.clone(),
+                    joint: j.clone(),
+                });
+            }
+            // otherwise it stands in for a hidden effect: counted above as `NamedAs`
+        }
+    }
+    out
 }
 
 /// Data set `index` of the benchmark: with effects, the first hidden effect's kind cycles through
@@ -147,6 +294,21 @@ pub fn independent_case_at(index: usize, effect_free: bool, seed: u64) -> Indepe
         independent_case(s ^ 0xF00D, 0, Effect::Delay)
     } else {
         independent_case(s, 1 + index % 2, Effect::ALL[index % Effect::ALL.len()])
+    }
+}
+
+/// The effects hidden in data set `index` of `source`'s benchmark, drawn as the data set is, but
+/// without recording it.
+pub fn hidden_effects(
+    base: &WorldConfig,
+    source: Source,
+    index: usize,
+    effect_free: bool,
+    seed: u64,
+) -> Vec<HiddenEffect> {
+    match source {
+        Source::Simulator => case(base, index, effect_free, seed).hidden,
+        Source::Independent => independent_case_at(index, effect_free, seed).hidden,
     }
 }
 
@@ -215,4 +377,159 @@ pub fn run_independent_case(
     let base = WorldConfig::embedded();
     let (rec, _, sc) = inspect_case(&base, Source::Independent, index, effect_free, seed, opts)?;
     Ok((rec, sc))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::joints::Joint;
+
+    fn hidden(effect: Effect, joint: Joint) -> HiddenEffect {
+        HiddenEffect {
+            effect,
+            joint,
+            params: vec![],
+        }
+    }
+
+    fn answer(hidden: Vec<HiddenEffect>, found: &[(&str, &[&str])]) -> CaseScore {
+        let found: Vec<(String, Vec<String>)> = found
+            .iter()
+            .map(|(e, js)| (e.to_string(), js.iter().map(|j| j.to_string()).collect()))
+            .collect();
+        CaseScore {
+            index: 0,
+            param_error: vec![None; hidden.len()],
+            hidden,
+            found,
+            hit: false,
+            shrink: 1.0,
+            analyse_s: 0.0,
+        }
+    }
+
+    #[test]
+    fn a_right_answer_has_no_misses_and_a_missing_effect_is_not_found() {
+        let two = vec![
+            hidden(Effect::Delay, Joint::LKneePitch),
+            hidden(Effect::Gain, Joint::LHipRoll),
+        ];
+        let right = answer(
+            two.clone(),
+            &[("gain", &["LHipRoll"]), ("delay", &["LKneePitch"])],
+        );
+        assert!(misses(&right).is_empty());
+        let half = answer(two, &[("delay", &["LKneePitch"])]);
+        assert_eq!(
+            misses(&half),
+            vec![Miss::NotFound {
+                effect: "gain",
+                joint: "LHipRoll".into()
+            }]
+        );
+        assert_eq!(misses(&half)[0].kind(), "gain not found");
+        assert!(misses(&answer(vec![], &[])).is_empty());
+    }
+
+    #[test]
+    fn an_effect_named_in_place_of_the_hidden_one_is_counted_once() {
+        let sc = answer(
+            vec![hidden(Effect::CoulombFriction, Joint::RKneePitch)],
+            &[("backlash", &["RKneePitch"])],
+        );
+        let m = misses(&sc);
+        assert_eq!(
+            m,
+            vec![Miss::NamedAs {
+                hidden: "coulomb_friction",
+                named: "backlash".into(),
+                joint: "RKneePitch".into()
+            }]
+        );
+        assert_eq!(m[0].kind(), "coulomb_friction named as backlash");
+        assert_eq!(
+            m[0].to_string(),
+            "coulomb_friction on RKneePitch named as backlash"
+        );
+    }
+
+    #[test]
+    fn a_finding_beside_a_named_effect_is_extra_and_one_on_a_clean_joint_is_spurious() {
+        // one finding over two joints: the hidden joint and one with nothing hidden
+        let sc = answer(
+            vec![hidden(Effect::Backlash, Joint::LAnklePitch)],
+            &[
+                ("backlash", &["LAnklePitch"]),
+                ("sensor_offset", &["LAnklePitch", "LHipPitch"]),
+            ],
+        );
+        assert_eq!(
+            misses(&sc),
+            vec![
+                Miss::Extra {
+                    effect: "sensor_offset".into(),
+                    joint: "LAnklePitch".into()
+                },
+                Miss::Spurious {
+                    effect: "sensor_offset".into(),
+                    joint: "LHipPitch".into()
+                },
+            ]
+        );
+        let free = answer(vec![], &[("sensor_offset", &["RHipRoll"])]);
+        assert_eq!(
+            misses(&free).iter().map(Miss::kind).collect::<Vec<_>>(),
+            vec!["sensor_offset where nothing was hidden"]
+        );
+    }
+
+    /// `misses` and the benchmark's "exactly right" agree on every answer these joints and
+    /// effects can make: a data set's misses are never lost or invented.
+    #[test]
+    fn the_misses_are_empty_exactly_when_the_score_is_a_hit() {
+        let joints = ["LHipRoll", "LKneePitch"];
+        let effects = ["delay", "gain", "backlash"];
+        let hiddens = [
+            vec![],
+            vec![hidden(Effect::Delay, Joint::LHipRoll)],
+            vec![
+                hidden(Effect::Delay, Joint::LHipRoll),
+                hidden(Effect::Gain, Joint::LHipRoll),
+            ],
+            vec![
+                hidden(Effect::Gain, Joint::LHipRoll),
+                hidden(Effect::Backlash, Joint::LKneePitch),
+            ],
+        ];
+        // every subset of the six (effect, joint) findings
+        let pairs: Vec<(&str, &str)> = effects
+            .iter()
+            .flat_map(|e| joints.iter().map(move |j| (*e, *j)))
+            .collect();
+        for h in &hiddens {
+            for mask in 0..(1u32 << pairs.len()) {
+                let found: Vec<(&str, &[&str])> = pairs
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, _)| mask & (1 << i) != 0)
+                    .map(|(_, (e, j))| (*e, std::slice::from_ref(j)))
+                    .collect();
+                let found: Vec<(String, Vec<String>)> = found
+                    .iter()
+                    .map(|(e, js)| (e.to_string(), js.iter().map(|j| j.to_string()).collect()))
+                    .collect();
+                let hit = is_hit(h, &found);
+                let sc = CaseScore {
+                    index: 0,
+                    hidden: h.clone(),
+                    found,
+                    hit,
+                    param_error: vec![],
+                    shrink: 1.0,
+                    analyse_s: 0.0,
+                };
+                assert_eq!(misses(&sc).is_empty(), sc.hit, "{h:?} {:?}", sc.found);
+            }
+        }
+    }
 }
