@@ -780,6 +780,13 @@ struct Totals {
     /// Median and longest analysis time over every data set, s.
     median_s: f64,
     slowest_s: f64,
+    /// Data sets with effects that would be exactly right if look-alikes counted, and
+    /// effect-free ones with a finding that is not a look-alike.
+    right_but_look_alikes: usize,
+    free_with_other_finding: usize,
+    /// Joints missed by each kind of look-alike.
+    stick_bands: usize,
+    load_sags: usize,
 }
 
 fn totals(scores: &[(bool, CaseScore)]) -> Totals {
@@ -796,19 +803,42 @@ fn totals(scores: &[(bool, CaseScore)]) -> Totals {
         median_shrink: f64::NAN,
         median_s: crate::median(scores.iter().map(|(_, s)| s.analyse_s).collect()),
         slowest_s: scores.iter().map(|(_, s)| s.analyse_s).fold(0.0, f64::max),
+        right_but_look_alikes: 0,
+        free_with_other_finding: 0,
+        stick_bands: 0,
+        load_sags: 0,
     };
     let mut shrinks = vec![];
     for (free, sc) in scores {
+        // each miss that a look-alike accounts for, by kind
+        for m in bench::misses(sc) {
+            match sc
+                .look_alikes
+                .iter()
+                .find(|(k, j)| j == m.joint() && k.covers(&m))
+            {
+                Some((bench::LookAlike::StickBand, _)) => t.stick_bands += 1,
+                Some((bench::LookAlike::LoadSag, _)) => t.load_sags += 1,
+                None => {}
+            }
+        }
+        let alike = bench::right_but_for_look_alikes(sc);
         if *free {
             t.effect_free += 1;
             if !sc.found.is_empty() {
                 t.free_with_finding += 1;
+                if !alike {
+                    t.free_with_other_finding += 1;
+                }
             }
             continue;
         }
         t.with_effects += 1;
         if sc.hit {
             t.exactly_right += 1;
+        }
+        if alike {
+            t.right_but_look_alikes += 1;
         }
         for (h, err) in sc.hidden.iter().zip(&sc.param_error) {
             t.hidden += 1;
@@ -849,6 +879,7 @@ struct CaseFile {
     /// None where the run's shrink was not finite (JSON has no NaN).
     shrink: Option<f64>,
     analyse_s: f64,
+    look_alikes: Vec<(bench::LookAlike, String)>,
 }
 
 /// FNV-1a of what decides a benchmark data set's result besides its source, seed and index.
@@ -902,6 +933,7 @@ fn save_case(
         param_error: sc.param_error.clone(),
         shrink: sc.shrink.is_finite().then_some(sc.shrink),
         analyse_s: sc.analyse_s,
+        look_alikes: sc.look_alikes.clone(),
     };
     write_atomic(path, serde_json::to_string_pretty(&f)?.as_bytes())
         .with_context(|| format!("writing {}", path.display()))
@@ -971,6 +1003,7 @@ fn load_case(
         param_error: f.param_error,
         shrink: f.shrink.unwrap_or(f64::NAN),
         analyse_s: f.analyse_s,
+        look_alikes: f.look_alikes,
     }))
 }
 
@@ -1132,12 +1165,29 @@ fn benchmark(
         opts.threads,
         if opts.threads == 1 { "" } else { "s" }
     );
+    if t.stick_bands + t.load_sags > 0 {
+        let _ = writeln!(
+            md,
+            "\nLook-alikes (checked against the truth by the scorer, not by the workflow): {} joint{} with play named as dry friction or the other way, the stick band's width within 20 %; {} joint{} with a `sensor_offset` where none was hidden that is the generator's own load sag within 20 %. They stay misses above. Counted as right, {}/{} data sets with effects would be exactly right, and {}/{} effect-free data sets would have a finding.",
+            t.stick_bands,
+            if t.stick_bands == 1 { "" } else { "s" },
+            t.load_sags,
+            if t.load_sags == 1 { "" } else { "s" },
+            t.right_but_look_alikes,
+            t.with_effects,
+            t.free_with_other_finding,
+            t.effect_free,
+        );
+    }
     misses_section(&mut md, source, &scores, opts.seed);
     println!("{md}");
     let js = serde_json::json!({
         "cases": scores.iter().map(|(free, s)| serde_json::json!({"effect_free": free, "score": s})).collect::<Vec<_>>(),
         "exactly_right": t.exactly_right, "with_effects": t.with_effects,
         "effect_free_with_finding": t.free_with_finding, "effect_free": t.effect_free, "source": source,
+        "look_alikes": {"stick_band_joints": t.stick_bands, "load_sag_joints": t.load_sags,
+            "exactly_right_if_counted": t.right_but_look_alikes,
+            "effect_free_with_finding_if_counted": t.free_with_other_finding},
     });
     write_atomic(
         &out.join("benchmark.json"),
@@ -1179,6 +1229,7 @@ mod tests {
             param_error: vec![Some(0.05); hidden.len()],
             shrink: 6.5,
             analyse_s: 12.0,
+            look_alikes: vec![(bench::LookAlike::StickBand, "LKneePitch".into())],
         };
         let path = case_path(dir.path(), 3, false);
         let load = |seed: u64, fp: &str, index: usize, free: bool| {
@@ -1199,6 +1250,7 @@ mod tests {
             (&sc.found, sc.hit, &sc.param_error, sc.shrink, sc.analyse_s)
         );
         assert_eq!(back.hidden, hidden);
+        assert_eq!(back.look_alikes, sc.look_alikes);
         // the thread count does not change a result, so it does not change the fingerprint
         let two = GapOptions {
             threads: 2,
@@ -1249,6 +1301,7 @@ mod tests {
                 param_error: sc.param_error.clone(),
                 shrink: None,
                 analyse_s: 1.0,
+                look_alikes: vec![],
             })
             .unwrap(),
         )
@@ -1286,6 +1339,7 @@ mod tests {
             param_error: vec![None; case.hidden.len()],
             shrink: 1.0,
             analyse_s: 0.0,
+            look_alikes: vec![],
         };
         let right = CaseScore {
             index: 0,
@@ -1361,6 +1415,7 @@ mod tests {
             hidden,
             shrink,
             analyse_s: s,
+            look_alikes: vec![],
         };
         let scores = vec![
             // two hidden, both named; one parameter 25 % off
@@ -1399,17 +1454,44 @@ mod tests {
                     20.0,
                 ),
             ),
+            // dry friction named as play with the right band: a miss, and a look-alike
+            (
+                false,
+                sc(
+                    vec![h(Effect::CoulombFriction, Joint::LKneePitch)],
+                    vec![("backlash", "LKneePitch")],
+                    vec![None],
+                    5.0,
+                    20.0,
+                ),
+            ),
         ];
         let mut scores = scores;
         scores[0].1.hit = true;
         let t = totals(&scores);
-        assert_eq!((t.exactly_right, t.with_effects), (1, 2));
+        assert_eq!((t.exactly_right, t.with_effects), (1, 3));
         assert_eq!((t.free_with_finding, t.effect_free), (1, 1));
         assert_eq!(t.slowest_s, 30.0);
-        assert_eq!((t.hidden, t.named), (3, 2));
+        assert_eq!((t.hidden, t.named), (4, 2));
         assert_eq!((t.with_param, t.within_20), (2, 1));
-        assert_eq!(t.shrink_3x, 1);
-        assert_eq!(t.median_shrink, 2.75);
+        assert_eq!(t.shrink_3x, 2);
+        assert_eq!(t.median_shrink, 4.0);
         assert_eq!(t.median_s, 20.0);
+        // no look-alike was marked: counting them changes nothing
+        assert_eq!((t.stick_bands, t.load_sags), (0, 0));
+        assert_eq!((t.right_but_look_alikes, t.free_with_other_finding), (1, 1));
+        // marked (as the scorer marks them against the truth), each counts where it stands for
+        // a miss; one marked on another joint than its miss counts for nothing
+        scores[3].1.look_alikes = vec![(bench::LookAlike::StickBand, "LKneePitch".into())];
+        scores[2].1.look_alikes = vec![(bench::LookAlike::LoadSag, "LHipRoll".into())];
+        scores[1].1.look_alikes = vec![(bench::LookAlike::StickBand, "RAnkleRoll".into())];
+        let t = totals(&scores);
+        assert_eq!((t.stick_bands, t.load_sags), (1, 1));
+        assert_eq!((t.right_but_look_alikes, t.free_with_other_finding), (2, 0));
+        assert_eq!(
+            (t.exactly_right, t.free_with_finding),
+            (1, 1),
+            "they stay misses"
+        );
     }
 }

@@ -2,15 +2,16 @@
 //! the CSV alone, score its answer against what was hidden.
 
 use super::fit::Effect;
-use super::independent::{independent_case, record_independent, IndependentCase};
+use super::independent::{independent_case, record_independent, IndependentCase, Plant};
 use super::joints::{analyse_with_progress, Analysis, Progress};
 use super::model::ModelFile;
 use super::synth::{hidden_case, record, Case, HiddenEffect};
 use super::GapOptions;
 use crate::config::WorldConfig;
 use crate::error::Result;
+use crate::joints::Joint;
 use crate::motor::data::Recording;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// The score of one data set.
 #[derive(Clone, Debug, Serialize)]
@@ -29,6 +30,139 @@ pub struct CaseScore {
     pub shrink: f64,
     /// Seconds spent analysing.
     pub analyse_s: f64,
+    /// Misses that these data cannot settle, by joint ([`LookAlike`]). They stay misses: the
+    /// benchmark reports them so that a reader can see what the hit rate would be if they counted.
+    pub look_alikes: Vec<(LookAlike, String)>,
+}
+
+/// A miss where what was named reads the same, in these data, as what is there. The scorer
+/// checks it against the truth; the workflow is told nothing of it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LookAlike {
+    /// Play named as dry friction, or the other way, with the stick band's width (the play, or
+    /// twice the threshold) within 20 % of the hidden one's.
+    StickBand,
+    /// A `sensor_offset` on a joint where none was hidden, within 20 % of the reading offset
+    /// that the independent generator's own load term gives at that joint's commands.
+    LoadSag,
+}
+
+impl LookAlike {
+    /// Whether `m` is a miss of this kind.
+    pub fn covers(self, m: &Miss) -> bool {
+        match (self, m) {
+            (LookAlike::StickBand, Miss::NamedAs { hidden, named, .. }) => matches!(
+                (*hidden, named.as_str()),
+                ("backlash", "coulomb_friction") | ("coulomb_friction", "backlash")
+            ),
+            (LookAlike::LoadSag, Miss::Spurious { effect, .. } | Miss::Extra { effect, .. }) => {
+                effect == "sensor_offset"
+            }
+            _ => false,
+        }
+    }
+}
+
+/// Whether every miss of `sc` is one of its look-alikes: the data set would be exactly right if
+/// they counted (true as well for a hit).
+pub fn right_but_for_look_alikes(sc: &CaseScore) -> bool {
+    misses(sc).iter().all(|m| {
+        sc.look_alikes
+            .iter()
+            .any(|(k, j)| j == m.joint() && k.covers(m))
+    })
+}
+
+/// The stick band a fitted play or friction leaves: the play's width, or twice the threshold.
+fn stick_band(eff: Effect, params: &[(&'static str, f64)]) -> Option<f64> {
+    let get = |k: &str| params.iter().find(|p| p.0 == k).map(|p| p.1);
+    match eff {
+        Effect::Backlash => get("width_rad"),
+        Effect::CoulombFriction => get("threshold_rad").map(|t| 2.0 * t),
+        _ => None,
+    }
+}
+
+/// The joints where a hidden play or friction was named as the other with the right band.
+fn stick_band_swaps(hidden: &[HiddenEffect], a: &Analysis) -> Vec<(LookAlike, String)> {
+    let mut out = vec![];
+    for h in hidden {
+        let other = match h.effect {
+            Effect::Backlash => Effect::CoulombFriction,
+            Effect::CoulombFriction => Effect::Backlash,
+            _ => continue,
+        };
+        let Some(jr) = a.joints.iter().find(|r| r.joint == h.joint) else {
+            continue;
+        };
+        if jr.steps.iter().any(|s| s.effect == h.effect) {
+            continue;
+        }
+        let (Some(truth), Some(found)) = (
+            stick_band(h.effect, &h.params),
+            jr.steps
+                .iter()
+                .find(|s| s.effect == other)
+                .and_then(|s| stick_band(other, &s.params)),
+        ) else {
+            continue;
+        };
+        if (found - truth).abs() <= 0.2 * truth {
+            out.push((LookAlike::StickBand, h.joint.name().to_string()));
+        }
+    }
+    out
+}
+
+/// The reading offset that the independent generator's load term gives joint `j` where it holds
+/// its commands: −sag·sin(u + φ), averaged over every recorded command u (at rest the position
+/// loop's error balances the load). None when `plants` has no such joint.
+pub fn load_sag_offset(plants: &[Plant], rec: &Recording, j: Joint) -> Option<f64> {
+    let p = plants.iter().find(|p| p.joint == j)?;
+    let (mut s, mut n) = (0.0, 0usize);
+    for tr in &rec.trials {
+        if let Some(series) = tr.joints.get(&j) {
+            for u in &series.command {
+                s += -p.sag_rad * (u + p.sag_phase).sin();
+                n += 1;
+            }
+        }
+    }
+    (n > 0).then(|| s / n as f64)
+}
+
+/// The joints where a `sensor_offset` was named though none was hidden there, and it is the
+/// generator's own load sag within 20 %.
+fn load_sag_offsets(
+    hidden: &[HiddenEffect],
+    a: &Analysis,
+    plants: &[Plant],
+    rec: &Recording,
+) -> Vec<(LookAlike, String)> {
+    let mut out = vec![];
+    for jr in &a.joints {
+        if hidden
+            .iter()
+            .any(|h| h.joint == jr.joint && h.effect == Effect::SensorOffset)
+        {
+            continue;
+        }
+        let Some(found) = jr
+            .steps
+            .iter()
+            .find(|s| s.effect == Effect::SensorOffset)
+            .and_then(|s| s.params.iter().find(|p| p.0 == "offset_rad").map(|p| p.1))
+        else {
+            continue;
+        };
+        if let Some(sag) = load_sag_offset(plants, rec, jr.joint) {
+            if sag != 0.0 && (found - sag).abs() <= 0.2 * sag.abs() {
+                out.push((LookAlike::LoadSag, jr.joint.name().to_string()));
+            }
+        }
+    }
+    out
 }
 
 /// Relative error of a recovered parameter: dead time, the limited direction's speed, play,
@@ -115,6 +249,7 @@ pub fn score(index: usize, hidden: &[HiddenEffect], a: &Analysis, analyse_s: f64
             (before / after).sqrt()
         },
         analyse_s,
+        look_alikes: stick_band_swaps(hidden, a),
     }
 }
 
@@ -350,7 +485,13 @@ pub fn inspect_case_with_progress(
     let rec = rec.as_written()?;
     let t = std::time::Instant::now();
     let a = analyse_with_progress(&rec, &ModelFile::default_model(), opts, progress)?;
-    let sc = score(index, &hidden, &a, t.elapsed().as_secs_f64());
+    let mut sc = score(index, &hidden, &a, t.elapsed().as_secs_f64());
+    if source == Source::Independent {
+        // the scorer (not the workflow) knows the generator's load term
+        let plants = independent_case_at(index, effect_free, seed).plants;
+        sc.look_alikes
+            .extend(load_sag_offsets(&hidden, &a, &plants, &rec));
+    }
     Ok((rec, a, sc))
 }
 
@@ -382,7 +523,6 @@ pub fn run_independent_case(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::joints::Joint;
 
     fn hidden(effect: Effect, joint: Joint) -> HiddenEffect {
         HiddenEffect {
@@ -405,6 +545,7 @@ mod tests {
             hit: false,
             shrink: 1.0,
             analyse_s: 0.0,
+            look_alikes: vec![],
         }
     }
 
@@ -527,9 +668,92 @@ mod tests {
                     param_error: vec![],
                     shrink: 1.0,
                     analyse_s: 0.0,
+                    look_alikes: vec![],
                 };
                 assert_eq!(misses(&sc).is_empty(), sc.hit, "{h:?} {:?}", sc.found);
             }
         }
+    }
+
+    #[test]
+    fn a_look_alike_covers_only_its_own_kind_of_miss_on_its_own_joint() {
+        let mut swap = answer(
+            vec![hidden(Effect::CoulombFriction, Joint::LKneePitch)],
+            &[("backlash", &["LKneePitch"])],
+        );
+        assert!(
+            !right_but_for_look_alikes(&swap),
+            "unmarked, a swap is a miss"
+        );
+        swap.look_alikes = vec![(LookAlike::StickBand, "LKneePitch".into())];
+        assert!(right_but_for_look_alikes(&swap));
+        swap.look_alikes = vec![(LookAlike::StickBand, "RKneePitch".into())];
+        assert!(!right_but_for_look_alikes(&swap), "marked on another joint");
+        // play is not a look-alike of a dead time, nor an offset of a gain
+        let mut other = answer(
+            vec![hidden(Effect::Delay, Joint::LKneePitch)],
+            &[("backlash", &["LKneePitch"])],
+        );
+        other.look_alikes = vec![(LookAlike::StickBand, "LKneePitch".into())];
+        assert!(!right_but_for_look_alikes(&other));
+        let mut gain = answer(vec![], &[("gain", &["LHipRoll"])]);
+        gain.look_alikes = vec![(LookAlike::LoadSag, "LHipRoll".into())];
+        assert!(!right_but_for_look_alikes(&gain));
+        // an offset beside a hidden effect that was named, or where nothing was hidden
+        let mut beside = answer(
+            vec![hidden(Effect::Gain, Joint::LHipRoll)],
+            &[("gain", &["LHipRoll"]), ("sensor_offset", &["LHipRoll"])],
+        );
+        beside.look_alikes = vec![(LookAlike::LoadSag, "LHipRoll".into())];
+        assert!(right_but_for_look_alikes(&beside));
+        let mut free = answer(vec![], &[("sensor_offset", &["RHipRoll"])]);
+        free.look_alikes = vec![(LookAlike::LoadSag, "RHipRoll".into())];
+        assert!(right_but_for_look_alikes(&free));
+        // but not when the hidden effect itself was missed
+        let mut missed = answer(
+            vec![hidden(Effect::Gain, Joint::LHipRoll)],
+            &[("sensor_offset", &["LHipRoll"])],
+        );
+        missed.look_alikes = vec![(LookAlike::LoadSag, "LHipRoll".into())];
+        assert!(!right_but_for_look_alikes(&missed));
+    }
+
+    #[test]
+    fn the_load_sag_the_scorer_expects_is_the_offset_the_generators_joints_hold_at_rest() {
+        // effect-free data from the independent generator: where a command has been held for
+        // 0.15 s (the servos settle in under 0.1 s after the 35 ms dead time), the mean reading
+        // error is the load's sag. Tolerance: 10 % of the joint's sag amplitude, which covers
+        // the encoder's 0.088° steps averaged over the many held levels and the 0.02° noise.
+        let case = independent_case_at(0, true, 1);
+        assert!(case.hidden.is_empty());
+        let rec = record_independent(&case);
+        for p in &case.plants {
+            let (mut s, mut n) = (0.0, 0usize);
+            for tr in &rec.trials {
+                let series = &tr.joints[&p.joint];
+                let mut held = 0;
+                for k in 1..series.command.len() {
+                    held = if series.command[k] == series.command[k - 1] {
+                        held + 1
+                    } else {
+                        0
+                    };
+                    if held >= 15 {
+                        s += series.measured[k] - series.command[k];
+                        n += 1;
+                    }
+                }
+            }
+            assert!(n > 1000, "{}: {n} samples at rest", p.joint.name());
+            let at_rest = s / n as f64;
+            let expected = load_sag_offset(&case.plants, &rec, p.joint).unwrap();
+            assert!(
+                (at_rest - expected).abs() <= 0.1 * p.sag_rad,
+                "{}: {at_rest:.6} rad at rest, {expected:.6} expected (sag {:.6})",
+                p.joint.name(),
+                p.sag_rad
+            );
+        }
+        assert_eq!(load_sag_offset(&case.plants, &rec, Joint::HeadYaw), None);
     }
 }
