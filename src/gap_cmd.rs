@@ -812,13 +812,9 @@ fn totals(scores: &[(bool, CaseScore)]) -> Totals {
     for (free, sc) in scores {
         // each miss that a look-alike accounts for, by kind
         for m in bench::misses(sc) {
-            match sc
-                .look_alikes
-                .iter()
-                .find(|(k, j)| j == m.joint() && k.covers(&m))
-            {
-                Some((bench::LookAlike::StickBand, _)) => t.stick_bands += 1,
-                Some((bench::LookAlike::LoadSag, _)) => t.load_sags += 1,
+            match bench::look_alike_for(sc, &m) {
+                Some(bench::LookAlike::StickBand) => t.stick_bands += 1,
+                Some(bench::LookAlike::LoadSag) => t.load_sags += 1,
                 None => {}
             }
         }

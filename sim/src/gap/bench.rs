@@ -50,7 +50,7 @@ pub enum LookAlike {
 
 impl LookAlike {
     /// Whether `m` is a miss of this kind.
-    pub fn covers(self, m: &Miss) -> bool {
+    fn covers(self, m: &Miss) -> bool {
         match (self, m) {
             (LookAlike::StickBand, Miss::NamedAs { hidden, named, .. }) => matches!(
                 (*hidden, named.as_str()),
@@ -64,22 +64,30 @@ impl LookAlike {
     }
 }
 
+/// The look-alike of `sc` that accounts for miss `m`, if one does.
+pub fn look_alike_for(sc: &CaseScore, m: &Miss) -> Option<LookAlike> {
+    sc.look_alikes
+        .iter()
+        .find(|(k, j)| j == m.joint() && k.covers(m))
+        .map(|(k, _)| *k)
+}
+
 /// Whether every miss of `sc` is one of its look-alikes: the data set would be exactly right if
 /// they counted (true as well for a hit).
 pub fn right_but_for_look_alikes(sc: &CaseScore) -> bool {
-    misses(sc).iter().all(|m| {
-        sc.look_alikes
-            .iter()
-            .any(|(k, j)| j == m.joint() && k.covers(m))
-    })
+    misses(sc).iter().all(|m| look_alike_for(sc, m).is_some())
+}
+
+/// Parameter `k` of a fitted or hidden effect's parameter list.
+fn param(p: &[(&'static str, f64)], k: &str) -> Option<f64> {
+    p.iter().find(|x| x.0 == k).map(|x| x.1)
 }
 
 /// The stick band a fitted play or friction leaves: the play's width, or twice the threshold.
 fn stick_band(eff: Effect, params: &[(&'static str, f64)]) -> Option<f64> {
-    let get = |k: &str| params.iter().find(|p| p.0 == k).map(|p| p.1);
     match eff {
-        Effect::Backlash => get("width_rad"),
-        Effect::CoulombFriction => get("threshold_rad").map(|t| 2.0 * t),
+        Effect::Backlash => param(params, "width_rad"),
+        Effect::CoulombFriction => param(params, "threshold_rad").map(|t| 2.0 * t),
         _ => None,
     }
 }
@@ -152,7 +160,7 @@ fn load_sag_offsets(
             .steps
             .iter()
             .find(|s| s.effect == Effect::SensorOffset)
-            .and_then(|s| s.params.iter().find(|p| p.0 == "offset_rad").map(|p| p.1))
+            .and_then(|s| param(&s.params, "offset_rad"))
         else {
             continue;
         };
@@ -168,14 +176,13 @@ fn load_sag_offsets(
 /// Relative error of a recovered parameter: dead time, the limited direction's speed, play,
 /// friction threshold and offset relative to their true value; a gain by its deviation k − 1.
 pub fn param_error(h: &HiddenEffect, found: &[(&'static str, f64)]) -> Option<f64> {
-    let get = |p: &[(&'static str, f64)], k: &str| p.iter().find(|x| x.0 == k).map(|x| x.1);
     match h.effect {
         Effect::VelocityLimit => {
             let (tp, tn) = (
-                get(&h.params, "v_pos_rad_s")?,
-                get(&h.params, "v_neg_rad_s")?,
+                param(&h.params, "v_pos_rad_s")?,
+                param(&h.params, "v_neg_rad_s")?,
             );
-            let (fp, fnn) = (get(found, "v_pos_rad_s")?, get(found, "v_neg_rad_s")?);
+            let (fp, fnn) = (param(found, "v_pos_rad_s")?, param(found, "v_neg_rad_s")?);
             Some(if tp < tn {
                 (fp - tp).abs() / tp
             } else {
@@ -183,7 +190,7 @@ pub fn param_error(h: &HiddenEffect, found: &[(&'static str, f64)]) -> Option<f6
             })
         }
         Effect::Gain => {
-            let (t, f) = (get(&h.params, "k")?, get(found, "k")?);
+            let (t, f) = (param(&h.params, "k")?, param(found, "k")?);
             Some(((f - 1.0) - (t - 1.0)).abs() / (t - 1.0).abs())
         }
         _ => {
@@ -471,14 +478,15 @@ pub fn inspect_case_with_progress(
     opts: &GapOptions,
     progress: Progress,
 ) -> Result<(Recording, Analysis, CaseScore)> {
-    let (rec, hidden) = match source {
+    // the independent generator's plants, for the scorer (not the workflow): its load term
+    let (rec, hidden, plants) = match source {
         Source::Simulator => {
             let c = case(base, index, effect_free, seed);
-            (record(&c)?, c.hidden)
+            (record(&c)?, c.hidden, None)
         }
         Source::Independent => {
             let c = independent_case_at(index, effect_free, seed);
-            (record_independent(&c), c.hidden)
+            (record_independent(&c), c.hidden, Some(c.plants))
         }
     };
     // the workflow gets only what the CSV says
@@ -486,9 +494,7 @@ pub fn inspect_case_with_progress(
     let t = std::time::Instant::now();
     let a = analyse_with_progress(&rec, &ModelFile::default_model(), opts, progress)?;
     let mut sc = score(index, &hidden, &a, t.elapsed().as_secs_f64());
-    if source == Source::Independent {
-        // the scorer (not the workflow) knows the generator's load term
-        let plants = independent_case_at(index, effect_free, seed).plants;
+    if let Some(plants) = plants {
         sc.look_alikes
             .extend(load_sag_offsets(&hidden, &a, &plants, &rec));
     }
