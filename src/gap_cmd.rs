@@ -362,7 +362,8 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
          \"second look\" = judged again with the multibody term of a robot that has it). A finding \
          must depart from what calibration already expresses, lower the training BIC, shrink the \
          held-out RMSE to the ratio given and gain at least the degrees given (a dead time's second \
-         look, as it shifts every motion: over the held-out samples where the joint moves); the \
+         look, as it shifts every motion: over the held-out samples where the joint moves; a \
+         one-sided velocity limit's, over those where it moves towards its slower side); the \
          verdict lists the tests a candidate failed.\n\n\
          | joint | look | effect | fitted parameters | held-out ratio | training ΔBIC | held-out gain (°) | verdict |\n\
          |---|---|---|---|---|---|---|---|\n",

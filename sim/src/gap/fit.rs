@@ -195,11 +195,24 @@ pub const MOVING_RAD_S: f64 = 0.2;
 /// and their count. The samples are chosen by the readings alone, so every model is scored on
 /// the same ones.
 pub fn sse_moving(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, usize) {
+    sse_moving_towards(m, disc, segs, None)
+}
+
+/// `sse_moving` over the samples where the measured joint moves in direction `dir` (its sign)
+/// only, or either way for `None`.
+pub fn sse_moving_towards(
+    m: &JointModel,
+    disc: &Discretisation,
+    segs: &[Segment],
+    dir: Option<f64>,
+) -> (f64, usize) {
     let mut s = 0.0;
     let mut n = 0;
     for (seg, p) in segs.iter().zip(predict_all(m, disc, segs)) {
         for i in 1..p.len().min(seg.measured.len()) {
-            if ((seg.measured[i] - seg.measured[i - 1]) / disc.control_dt).abs() > MOVING_RAD_S {
+            let v = (seg.measured[i] - seg.measured[i - 1]) / disc.control_dt;
+            let v = dir.map_or(v.abs(), |d| v * d.signum());
+            if v > MOVING_RAD_S {
                 s += (p[i] - seg.measured[i]).powi(2);
                 n += 1;
             }

@@ -2,7 +2,8 @@
 
 use super::features::{features, Features};
 use super::fit::{
-    fit, fit_lag, lag1_autocorrelation, residuals, sse, sse_moving, Effect, FitSpec, Segment,
+    fit, fit_lag, lag1_autocorrelation, residuals, sse, sse_moving_towards, Effect, FitSpec,
+    Segment,
 };
 use super::model::ModelFile;
 use super::{Calibration, Finding, GapOptions, JointCalibration, Report, Rmse};
@@ -209,25 +210,38 @@ fn rmse_deg(s: f64, n: usize) -> f64 {
     }
 }
 
-/// Whether an effect's error lives wherever its joint moves, so that its second look measures
-/// its held-out gain there: a dead time shifts every motion by the same time and changes nothing
-/// at rest. (Not a velocity limit: it acts only where a motion reaches it, and a one-sided limit
-/// fitted as a stand-in for another mismatch gains there too — a gain data set of the simulator
-/// benchmark, seed 1 set 11, got an 11.7 / 23.5 rad/s limit that took 0.21° off the moving
-/// samples and 0.02° overall.) The first look at a dead time, on the term of a robot without it,
-/// is judged over every sample, as every effect is: judged on the moving samples there, the
-/// demo's ankle roll took a spurious 35.4 ms (the robot's 31.3 ms) whose second look, on a robot
-/// with it, is 4× worse held out.
-fn acts_in_motion(eff: Effect) -> bool {
-    matches!(eff, Effect::Delay)
+/// Where an effect's error lives, for its second look: `Some(None)` wherever the joint moves,
+/// `Some(Some(d))` where it moves in direction `d` only, `None` everywhere.
+///
+/// A dead time shifts every motion by the same time and changes nothing at rest. A one-sided
+/// velocity limit (its fitted limits more than 15 % apart, or it is no finding) slows the joint
+/// only where it moves towards the slower side. Judged over every sample, the time a recording
+/// holds the joint still, or moves it the other way, dilutes such an effect's gain by a share
+/// the commands alone set: a 1.3 rad/s limit on an ankle roll of the independent generator
+/// (seed 2, set 13) cut the joint's held-out error to 0.59× but by only 0.07° overall, 0.34°
+/// where the joint moves towards the limit. A limit judged on every moving sample, either way,
+/// would let a stand-in for another mismatch gain there too (an 11.7 / 23.5 rad/s limit on a
+/// gain joint of the simulator benchmark took 0.21° off the moving samples and 0.02° overall),
+/// so a limit is judged on its slow side alone. Every other effect acts at rest too and is
+/// judged over every sample. The first look at any effect, on the term of a robot without it,
+/// is judged over every sample: judged on the moving samples there, the demo's ankle roll took
+/// a spurious 35.4 ms dead time (the robot's 31.3 ms) whose second look, on a robot with it, is
+/// 4× worse held out.
+fn acts_where(eff: Effect, params: &[(&'static str, f64)]) -> Option<Option<f64>> {
+    match eff {
+        Effect::Delay => Some(None),
+        Effect::VelocityLimit => {
+            let (p, n) = (params[0].1, params[1].1);
+            Some(Some(if p <= n { 1.0 } else { -1.0 }))
+        }
+        _ => None,
+    }
 }
 
 /// The held-out gain a second look at `eff` is judged by, degrees: `before`'s RMSE on
 /// `test_before` less `after`'s on `test_after` (the same trials; the term may differ), over every
-/// sample, or, for a dead time, over the samples where the measured joint moves.
-/// Otherwise the time a recording holds a joint still, which says nothing of such an effect,
-/// dilutes its gain by a share that depends on the commands alone. With no moving sample the
-/// gain is the overall one.
+/// sample, or over the samples where the measured joint moves as `acts_where` says. With no such
+/// sample the gain is the overall one.
 fn heldout_gain(
     eff: Effect,
     before: &JointModel,
@@ -237,11 +251,11 @@ fn heldout_gain(
     overall: f64,
     disc: &Discretisation,
 ) -> f64 {
-    if !acts_in_motion(eff) {
+    let Some(dir) = acts_where(eff, &eff.params_of(after)) else {
         return overall;
-    }
-    let (b, nb) = sse_moving(before, disc, test_before);
-    let (a, na) = sse_moving(after, disc, test_after);
+    };
+    let (b, nb) = sse_moving_towards(before, disc, test_before, dir);
+    let (a, na) = sse_moving_towards(after, disc, test_after, dir);
     if nb == 0 || na == 0 {
         return overall;
     }
@@ -1308,8 +1322,8 @@ fn search_joint(
             let k_extra = eff.extra_params() as f64;
             let dbic = n_eff * (s1.max(1e-300) / cur_train.max(1e-300)).ln() + k_extra * n_eff.ln();
             let ratio = (t1 / cur_test.max(1e-300)).sqrt();
-            // (over every sample here: a dead time that gains enough only where the joint moves
-            // is a near miss, confirmed or not by its second look, `heldout_gain`)
+            // (over every sample here: a dead time or a one-sided limit that gains enough only
+            // where it acts is a near miss, confirmed or not by its second look, `heldout_gain`)
             let gain_deg = rmse_deg(cur_test, n_test) - rmse_deg(t1, n_test);
             let own = has_delay.then(|| current.delay_s());
             let reason = not_departing(eff, &params, own, opts);
@@ -1677,11 +1691,19 @@ fn assemble(
                 .iter()
                 .find(|c| c.second_look && c.passed && c.effect == st.effect)
             {
-                Some(c) if st.second_look && acts_in_motion(st.effect) => format!(
-                    "; judged again with the term of a robot that has it: {:.2}° gained on the \
-                     held-out samples where the joint moves",
-                    c.gain_deg
-                ),
+                Some(c) if st.second_look => match acts_where(st.effect, &st.params) {
+                    Some(dir) => format!(
+                        "; judged again with the term of a robot that has it: {:.2}° gained on \
+                         the held-out samples where the joint moves{}",
+                        c.gain_deg,
+                        match dir {
+                            None => "",
+                            Some(d) if d > 0.0 => " in the positive direction",
+                            Some(_) => " in the negative direction",
+                        }
+                    ),
+                    None => String::new(),
+                },
                 _ => String::new(),
             },
             if g.effect == Effect::SensorOffset {
@@ -1936,8 +1958,8 @@ mod tests {
             moving > 2.0 * overall,
             "moving {moving}° overall {overall}°"
         );
-        // every other effect (a velocity limit, a gain) is judged overall
-        for eff in [Effect::VelocityLimit, Effect::Gain] {
+        // an effect that acts at rest too (a gain, an offset) is judged overall
+        for eff in [Effect::Gain, Effect::SensorOffset] {
             let g = heldout_gain(eff, &before, &segs, &truth, &segs, overall, &disc);
             assert_eq!(g, overall);
         }
@@ -1951,6 +1973,76 @@ mod tests {
             .collect();
         let h = heldout_gain(Effect::Delay, &before, &still, &truth, &still, 0.123, &disc);
         assert_eq!(h, 0.123);
+    }
+
+    #[test]
+    fn a_one_sided_limits_second_look_is_judged_where_the_joint_moves_towards_its_slow_side() {
+        use crate::effects::VelocityLimit;
+        use crate::motor::model::default_motor_params;
+        let disc = Discretisation::default();
+        let before = JointModel::plain(default_motor_params()[&Joint::RAnkleRoll]);
+        let limited = |v_pos: f64, v_neg: f64| {
+            let mut m = before.clone();
+            m.effects.velocity_limit = Some(VelocityLimit {
+                enabled: true,
+                v_pos_rad_s: v_pos,
+                v_neg_rad_s: v_neg,
+            });
+            m
+        };
+        // steps up and down of 0.15 rad, held 0.5 s: fast enough both ways to meet a 1.3 rad/s
+        // limit, and still most of the time
+        let command: Vec<f64> = (0..300)
+            .map(|k| match (k / 50) % 4 {
+                1 => 0.15,
+                3 => -0.15,
+                _ => 0.0,
+            })
+            .collect();
+        let gain_of = |truth: &JointModel| {
+            let segs = vec![Segment {
+                trial: 0,
+                measured: truth.predict(&disc, &command, 0.0),
+                command: command.clone(),
+                multibody: vec![],
+            }];
+            let (b, n) = sse(&before, &disc, &segs);
+            let overall = rmse_deg(b, n);
+            let g = heldout_gain(
+                Effect::VelocityLimit,
+                &before,
+                &segs,
+                truth,
+                &segs,
+                overall,
+                &disc,
+            );
+            // the readings are the truth's own, so the gain is the before-model's RMSE over the
+            // samples judged; by hand over those moving up (+) and down (−)
+            let by_hand = |dir: f64| {
+                let p = &super::super::fit::predict_all(&before, &disc, &segs)[0];
+                let m = &segs[0].measured;
+                let (mut s, mut n) = (0.0, 0);
+                for i in 1..m.len() {
+                    if dir * (m[i] - m[i - 1]) / disc.control_dt > 0.2 {
+                        s += (p[i] - m[i]).powi(2);
+                        n += 1;
+                    }
+                }
+                rmse_deg(s, n)
+            };
+            (g, overall, by_hand(1.0), by_hand(-1.0))
+        };
+        // slow upwards: judged on the upward samples, where all its error is
+        let (g, overall, up, down) = gain_of(&limited(1.3, 9.0));
+        assert!((g - up).abs() < 1e-12, "{g} vs {up}");
+        // (9 rad/s binds downwards barely: a 0.15 rad step peaks near it)
+        assert!(down < 1e-3, "the limit hardly binds downwards: {down}°");
+        // the still time and the downward steps dilute the overall gain more than twice
+        assert!(g > 2.0 * overall, "up {g}° overall {overall}°");
+        // slow downwards: on the downward samples
+        let (g, _, up, down) = gain_of(&limited(9.0, 1.3));
+        assert!((g - down).abs() < 1e-12 && up < 1e-3, "{g} {up} {down}");
     }
 
     #[test]

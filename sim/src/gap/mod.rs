@@ -134,7 +134,8 @@ pub struct GapOptions {
     /// … and by at least this much, degrees: smaller gaps are below what
     /// the workflow names (the encoder's step is 0.1°; unmodelled load sag and joint coupling of a
     /// hung-up leg are of that order). A dead time shifts every motion and nothing at rest, so
-    /// its second look takes its gain over the held-out samples where the joint moves.
+    /// its second look takes its gain over the held-out samples where the joint moves; a
+    /// one-sided velocity limit's, over those where it moves towards its slower side.
     pub min_gain: f64,
     /// A joint whose calibrated held-out RMSE is below this (degrees) is at the noise floor and
     /// not searched. (The ball channel uses a fixed 2 mm for both margins.)
