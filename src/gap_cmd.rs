@@ -295,11 +295,17 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
     let _ =
         writeln!(
             md,
-            "\nCalibration (not a finding): robot-wide dead time {}.\n",
+            "\nCalibration (not a finding): robot-wide dead time {}{}.\n",
             an.report.calibration.delay_s.map_or(
                 "— (the model has none)".to_string(),
                 |d| format!("{:.1} ms", d * 1e3)
-            )
+            ),
+            an.delay_recalibrated_from
+                .map_or(String::new(), |d0| format!(
+            " (recalibrated: the joints' median was {:.1} ms before the effects found were in \
+             place, and the analysis was run again at the new value)",
+            d0 * 1e3
+        ))
         );
     md.push_str("## Per joint\n\n| joint | T [ms] | D | V [rad/s] | input | calibrated | final (held out, °) | effects added |\n|---|---|---|---|---|---|---|---|\n");
     for j in &an.joints {

@@ -148,6 +148,9 @@ pub struct Analysis {
     /// Cumulative held-out RMSE (deg) over all joints after each stage: input, calibrated, then
     /// each finding.
     pub stages: Vec<(String, Rmse)>,
+    /// The robot's dead time of a first analysis, when the effects it found moved the
+    /// calibration and this analysis was run again at the new one (`analyse_with_progress`).
+    pub delay_recalibrated_from: Option<f64>,
 }
 
 /// Splits a recording by joint into training and held-out trials.
@@ -298,11 +301,102 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
 }
 
 /// [`analyse`], telling `progress` each stage as it starts.
+///
+/// When the model has a dead time, the robot's is calibrated as the median of the joints' own
+/// fits, each fitted without effects. A joint with a missing effect can fit a dead time far from
+/// its true one (play or a slow side stands in for part of the lag), and where such joints are
+/// half of those recorded the median follows them: then the healthy joints depart from it and
+/// read as joints with dead times of their own. So after the search the joints with findings
+/// fit their own dead times again with those effects in place, and when the median then moves
+/// by as much as a joint's dead time must depart to be a finding (4 ms), the whole analysis is
+/// run again at the new value. The report says so. This happens once: the second analysis
+/// stands as it is.
 pub fn analyse_with_progress(
     rec: &Recording,
     model: &ModelFile,
     opts: &GapOptions,
     progress: Progress,
+) -> Result<Analysis> {
+    let first = analyse_at(rec, model, opts, progress, None)?;
+    let Some(d0) = first.report.calibration.delay_s else {
+        return Ok(first);
+    };
+    let d1 = recalibrated_delay(rec, model, &first, opts)?;
+    if (d1 - d0).abs() < DELAY_DEPARTS_S {
+        return Ok(first);
+    }
+    progress(&format!(
+        "recalibrating: with the effects found the robot's dead time is {:.1} ms, not {:.1} ms; \
+         analysing again",
+        d1 * 1e3,
+        d0 * 1e3
+    ));
+    let mut again = analyse_at(rec, model, opts, progress, Some(d1))?;
+    again.delay_recalibrated_from = Some(d0);
+    Ok(again)
+}
+
+/// A joint's own dead time is a finding when it departs from the robot's by this much, s.
+const DELAY_DEPARTS_S: f64 = 0.004;
+
+/// The robot's dead time as calibration would find it with the effects `a` found: the median of
+/// the joints' own fits on the training readings, a joint with findings fitted with its found
+/// effects in place (a dead time of its own left out), the others as calibration fitted them.
+fn recalibrated_delay(
+    rec: &Recording,
+    model: &ModelFile,
+    a: &Analysis,
+    opts: &GapOptions,
+) -> Result<f64> {
+    let disc = Discretisation::default();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads.max(1))
+        .build()
+        .map_err(|e| SimError::InvalidInput(format!("thread pool: {e}")))?;
+    let raw = split(rec, opts.heldout_every)?;
+    let fits: Vec<Result<f64>> = pool.install(|| {
+        raw.par_iter()
+            .map(|d| {
+                let mut m = model.joint_model(d.joint)?;
+                // the joint's found effects but a dead time of its own, from its final model
+                let found: Vec<(Effect, &JointModel)> = a
+                    .joints
+                    .iter()
+                    .filter(|r| r.joint == d.joint)
+                    .flat_map(|r| r.steps.iter().map(move |s| (s.effect, &r.models[2])))
+                    .filter(|&(e, _)| e != Effect::Delay)
+                    .collect();
+                for &(e, fin) in &found {
+                    copy_effect(&fin.effects, e, &mut m.effects);
+                }
+                let seed = joint_seed(opts.seed, d.joint, if found.is_empty() { 1 } else { 7 });
+                Ok(fit_lag(
+                    &m,
+                    &disc,
+                    &d.train,
+                    FitSpec {
+                        delay: true,
+                        effect: None,
+                        refit_delay: false,
+                    },
+                    seed,
+                )
+                .0
+                .delay_s())
+            })
+            .collect()
+    });
+    let mut ds = fits.into_iter().collect::<Result<Vec<f64>>>()?;
+    Ok(median(&mut ds))
+}
+
+/// The analysis, with the robot's dead time calibrated (`None`) or set.
+fn analyse_at(
+    rec: &Recording,
+    model: &ModelFile,
+    opts: &GapOptions,
+    progress: Progress,
+    robot_delay_at: Option<f64>,
 ) -> Result<Analysis> {
     let disc = Discretisation::default();
     let dt = rec
@@ -333,7 +427,9 @@ pub fn analyse_with_progress(
     ));
     // 2. calibration: first each joint with its own dead time, the robot's is their median
     let (robot_delay, calibrated): (f64, Vec<JointModel>) = pool.install(|| {
-        let robot_delay = {
+        let robot_delay = if let Some(d) = robot_delay_at {
+            d
+        } else {
             let mut ds: Vec<f64> = data
                 .par_iter()
                 .zip(&input)
@@ -1823,6 +1919,7 @@ fn assemble(
         joints: results,
         data,
         stages,
+        delay_recalibrated_from: None,
     }
 }
 
