@@ -517,3 +517,103 @@ fn a_finding_that_the_final_term_does_not_bear_out_says_so_with_what_it_cut_when
         f.evidence
     );
 }
+
+#[test]
+fn a_one_sided_velocity_limit_that_gains_enough_only_towards_its_slow_side_is_named_on_its_second_look(
+) {
+    // the independent generator's set 13 of seed 2: an ankle roll whose velocity loop is
+    // clamped at 1.31 rad/s upwards (9.2 rad/s downwards). The joint moves upwards fast enough
+    // to meet the limit in a small share of each trial, so over all held-out samples the limit
+    // cuts the error to 0.6× but by less than the 0.08° a finding must gain; a one-sided limit
+    // acts only where the joint moves towards its slow side, so its second look takes the gain
+    // there. It must be named on its joint with its slow side within the 20 %, by that
+    // second look, with an overall held-out gain under 0.08°, and the evidence must say where it
+    // was judged.
+    use nao_kick_sim::gap::fit::Effect;
+    let (_, a, sc) = inspect_case(
+        &WorldConfig::embedded(),
+        Source::Independent,
+        13,
+        false,
+        2,
+        &GapOptions::default(),
+    )
+    .unwrap();
+    let (i, h) = sc
+        .hidden
+        .iter()
+        .enumerate()
+        .find(|(_, h)| h.effect == Effect::VelocityLimit)
+        .unwrap();
+    assert!(
+        sc.found
+            .iter()
+            .any(|(e, j)| e == "velocity_limit" && j.iter().any(|j| j == h.joint.name())),
+        "velocity_limit on {} not named: {:?}",
+        h.joint.name(),
+        sc.found
+    );
+    assert!(
+        sc.param_error[i].is_some_and(|e| e <= 0.2),
+        "slow side's error {:?}",
+        sc.param_error
+    );
+    let jr = a.joints.iter().find(|r| r.joint == h.joint).unwrap();
+    let step = jr
+        .steps
+        .iter()
+        .find(|s| s.effect == Effect::VelocityLimit)
+        .unwrap();
+    assert!(step.second_look, "accepted on the first look");
+    let rmse = |s: f64| (s / step.heldout_n as f64).sqrt().to_degrees();
+    let overall = rmse(step.heldout_sse_before) - rmse(step.heldout_sse_after);
+    assert!(overall < 0.08, "overall held-out gain {overall}°");
+    let f = a
+        .report
+        .findings
+        .iter()
+        .find(|f| f.effect == "velocity_limit")
+        .unwrap();
+    assert!(
+        f.evidence
+            .contains("where the joint moves in the positive direction"),
+        "{}",
+        f.evidence
+    );
+}
+
+#[test]
+fn joints_with_hidden_effects_on_half_the_robot_do_not_drag_its_dead_time_off() {
+    // the independent generator's set 25 of seed 2, without the multibody term (the lag model
+    // alone; the calibration's dead time comes before the term): four joints, a one-sided
+    // velocity limit on one and gear play on another. Fitted without effects, those two put
+    // their dead times at about 19 and 4 ms, and the median of the four, 27 ms, is 8 ms short of
+    // the 35 ms the log shows (the generator's 25 ms transport delay and one tick, see
+    // sim/src/gap/independent.rs). The two healthy joints then depart from it by more than the
+    // 4 ms that makes a joint's own dead time a finding, and were named `delay`. With the found
+    // effects in place the joints' median must come back within 2 ms (the fit's resolution on
+    // these data is a fraction of the 10 ms tick), the report must say it was recalibrated from
+    // the first value, and no `delay` may be named.
+    let opts = GapOptions {
+        multibody: false,
+        ..GapOptions::default()
+    };
+    let (_, a, sc) = inspect_case(
+        &WorldConfig::embedded(),
+        Source::Independent,
+        25,
+        false,
+        2,
+        &opts,
+    )
+    .unwrap();
+    let d = a.report.calibration.delay_s.unwrap();
+    assert!((d - 0.035).abs() < 0.002, "robot's dead time {d} s");
+    let d0 = a.delay_recalibrated_from.unwrap();
+    assert!((d - d0).abs() >= 0.004, "recalibrated from {d0} s to {d} s");
+    assert!(
+        !sc.found.iter().any(|(e, _)| e == "delay"),
+        "a dead time named: {:?}",
+        sc.found
+    );
+}

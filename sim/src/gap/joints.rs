@@ -370,24 +370,22 @@ fn recalibrated_delay(
                     copy_effect(&fin.effects, e, &mut m.effects);
                 }
                 let seed = joint_seed(opts.seed, d.joint, if found.is_empty() { 1 } else { 7 });
-                Ok(fit_lag(
-                    &m,
-                    &disc,
-                    &d.train,
-                    FitSpec {
-                        delay: true,
-                        effect: None,
-                        refit_delay: false,
-                    },
-                    seed,
-                )
-                .0
-                .delay_s())
+                Ok(own_dead_time(&m, &disc, &d.train, seed))
             })
             .collect()
     });
     let mut ds = fits.into_iter().collect::<Result<Vec<f64>>>()?;
     Ok(median(&mut ds))
+}
+
+/// A joint's own dead time: `m`'s lag and dead time fitted on `train`, its effects as they are.
+fn own_dead_time(m: &JointModel, disc: &Discretisation, train: &[Segment], seed: u64) -> f64 {
+    let spec = FitSpec {
+        delay: true,
+        effect: None,
+        refit_delay: false,
+    };
+    fit_lag(m, disc, train, spec, seed).0.delay_s()
 }
 
 /// The analysis, with the robot's dead time calibrated (`None`) or set.
@@ -433,21 +431,7 @@ fn analyse_at(
             let mut ds: Vec<f64> = data
                 .par_iter()
                 .zip(&input)
-                .map(|(d, m)| {
-                    fit_lag(
-                        m,
-                        &disc,
-                        &d.train,
-                        FitSpec {
-                            delay: true,
-                            effect: None,
-                            refit_delay: false,
-                        },
-                        joint_seed(seed, d.joint, 1),
-                    )
-                    .0
-                    .delay_s()
-                })
+                .map(|(d, m)| own_dead_time(m, &disc, &d.train, joint_seed(seed, d.joint, 1)))
                 .collect();
             median(&mut ds)
         };
