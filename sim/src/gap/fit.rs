@@ -192,14 +192,8 @@ pub fn sse(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, usi
 pub const MOVING_RAD_S: f64 = 0.2;
 
 /// `sse` over the samples where the measured joint moves (|Δreading| / tick > `MOVING_RAD_S`),
-/// and their count. The samples are chosen by the readings alone, so every model is scored on
-/// the same ones.
-pub fn sse_moving(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> (f64, usize) {
-    sse_moving_towards(m, disc, segs, None)
-}
-
-/// `sse_moving` over the samples where the measured joint moves in direction `dir` (its sign)
-/// only, or either way for `None`.
+/// in direction `dir` (its sign) only, or either way for `None`, and their count. The samples
+/// are chosen by the readings alone, so every model is scored on the same ones.
 pub fn sse_moving_towards(
     m: &JointModel,
     disc: &Discretisation,

@@ -317,11 +317,15 @@ pub fn analyse_with_progress(
     opts: &GapOptions,
     progress: Progress,
 ) -> Result<Analysis> {
-    let first = analyse_at(rec, model, opts, progress, None)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads.max(1))
+        .build()
+        .map_err(|e| SimError::InvalidInput(format!("thread pool: {e}")))?;
+    let first = analyse_at(rec, model, opts, progress, &pool, None)?;
     let Some(d0) = first.report.calibration.delay_s else {
         return Ok(first);
     };
-    let d1 = recalibrated_delay(rec, model, &first, opts)?;
+    let d1 = recalibrated_delay(rec, model, &first, opts, &pool)?;
     if (d1 - d0).abs() < DELAY_DEPARTS_S {
         return Ok(first);
     }
@@ -331,7 +335,7 @@ pub fn analyse_with_progress(
         d1 * 1e3,
         d0 * 1e3
     ));
-    let mut again = analyse_at(rec, model, opts, progress, Some(d1))?;
+    let mut again = analyse_at(rec, model, opts, progress, &pool, Some(d1))?;
     again.delay_recalibrated_from = Some(d0);
     Ok(again)
 }
@@ -347,12 +351,9 @@ fn recalibrated_delay(
     model: &ModelFile,
     a: &Analysis,
     opts: &GapOptions,
+    pool: &rayon::ThreadPool,
 ) -> Result<f64> {
     let disc = Discretisation::default();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.threads.max(1))
-        .build()
-        .map_err(|e| SimError::InvalidInput(format!("thread pool: {e}")))?;
     let raw = split(rec, opts.heldout_every)?;
     let fits: Vec<Result<f64>> = pool.install(|| {
         raw.par_iter()
@@ -394,6 +395,7 @@ fn analyse_at(
     model: &ModelFile,
     opts: &GapOptions,
     progress: Progress,
+    pool: &rayon::ThreadPool,
     robot_delay_at: Option<f64>,
 ) -> Result<Analysis> {
     let disc = Discretisation::default();
@@ -414,10 +416,6 @@ fn analyse_at(
         .map(|d| model.joint_model(d.joint))
         .collect::<Result<_>>()?;
     let has_delay = input.iter().any(|m| m.delay_s() > 0.0);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.threads.max(1))
-        .build()
-        .map_err(|e| SimError::InvalidInput(format!("thread pool: {e}")))?;
     let seed = opts.seed;
     progress(&format!(
         "calibrating dead time, T, D and V_max on {} joints",
@@ -1112,7 +1110,9 @@ fn not_departing(
 ) -> Option<&'static str> {
     match eff {
         // a joint-specific dead time is a finding only when it departs from the robot's
-        Effect::Delay if own_delay.is_some_and(|d| (main_param(params, eff) - d).abs() < 0.004) => {
+        Effect::Delay
+            if own_delay.is_some_and(|d| (main_param(params, eff) - d).abs() < DELAY_DEPARTS_S) =>
+        {
             Some("within 4 ms of the joint's dead time")
         }
         // a limit the same both ways (within the 15 % that joins findings) is the joint's V_max,
