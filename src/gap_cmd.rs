@@ -8,6 +8,7 @@ use nao_kick_sim::gap::bench::{self, CaseScore};
 use nao_kick_sim::gap::fit::Effect;
 use nao_kick_sim::gap::joints::{analyse_with_progress, Analysis};
 use nao_kick_sim::gap::model::ModelFile;
+use nao_kick_sim::gap::synth::Excitation;
 use nao_kick_sim::gap::{GapOptions, Report};
 use nao_kick_sim::io::write_atomic;
 use nao_kick_sim::motor::model::Discretisation;
@@ -33,6 +34,26 @@ pub enum DataSource {
     Simulator,
     /// sim/src/gap/independent.rs: another plant structure, its own base parameters.
     Independent,
+}
+
+/// What the --benchmark / --benchmark-case commands excite.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum CommandProfile {
+    /// Holds and steps (the independent generator adds ramps).
+    Steps,
+    /// As `steps`, and half the steps of up to 0.05 rad overshoot by their own size for one
+    /// tick, so that a command turns back while the joint still moves (tells play from
+    /// dry friction).
+    Doublets,
+}
+
+impl CommandProfile {
+    fn excitation(self) -> Excitation {
+        match self {
+            CommandProfile::Steps => Excitation::Steps,
+            CommandProfile::Doublets => Excitation::Doublets,
+        }
+    }
 }
 
 impl DataSource {
@@ -81,6 +102,9 @@ pub struct GapArgs {
     /// cascade-servo generator that shares no code with the simulator.
     #[arg(long, value_enum, default_value_t = DataSource::Simulator, conflicts_with_all = ["measured", "demo"])]
     source: DataSource,
+    /// What the --benchmark / --benchmark-case commands excite.
+    #[arg(long, value_enum, default_value_t = CommandProfile::Steps, conflicts_with_all = ["measured", "demo"])]
+    excitation: CommandProfile,
     /// Leave out the model's multibody term (the simulated robot's leg dynamics beyond each
     /// joint's own lag; see the README): joint models alone.
     #[arg(long)]
@@ -103,10 +127,12 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
         ..Default::default()
     };
     if let Some(n) = a.benchmark {
-        return benchmark(cfg, a.source.bench(), n, &opts, &a.out, a.resume);
+        let data = (a.source.bench(), a.excitation.excitation());
+        return benchmark(cfg, data, n, &opts, &a.out, a.resume);
     }
     if let Some(i) = a.benchmark_case {
-        return benchmark_case(cfg, a.source.bench(), i, a.effect_free, &opts, &a.out);
+        let data = (a.source.bench(), a.excitation.excitation());
+        return benchmark_case(cfg, data, i, a.effect_free, &opts, &a.out);
     }
     let model_in = match model {
         Some(p) => ModelFile::load(p)?,
@@ -621,23 +647,25 @@ fn ball_plot(
 /// `--benchmark-case`: one data set, its truth, the workflow's output and the score.
 fn benchmark_case(
     cfg: &WorldConfig,
-    source: bench::Source,
+    (source, excitation): (bench::Source, Excitation),
     index: usize,
     effect_free: bool,
     opts: &GapOptions,
     out: &Path,
 ) -> Result<()> {
     eprintln!(
-        "recording benchmark data set {index}{} from the {} (seed {})",
+        "recording benchmark data set {index}{} from the {} (seed {}, {})",
         if effect_free { ", effect-free" } else { "" },
         source_name(source),
-        opts.seed
+        opts.seed,
+        excitation_name(excitation)
     );
     let t = std::time::Instant::now();
     let (rec, an, sc) = with_stages(t, |progress| {
         bench::inspect_case_with_progress(
             cfg,
             source,
+            excitation,
             index,
             effect_free,
             opts.seed,
@@ -680,6 +708,15 @@ fn benchmark_case(
         sc.shrink
     );
     Ok(())
+}
+
+fn excitation_name(e: Excitation) -> &'static str {
+    match e {
+        Excitation::Steps => "commands of holds and steps",
+        Excitation::Doublets => {
+            "commands with doublets (half the steps of up to 0.05 rad overshoot for a tick)"
+        }
+    }
 }
 
 fn source_name(s: bench::Source) -> &'static str {
@@ -886,14 +923,18 @@ struct CaseFile {
 }
 
 /// FNV-1a of what decides a benchmark data set's result besides its source, seed and index.
-fn case_fingerprint(cfg: &WorldConfig, source: bench::Source, opts: &GapOptions) -> String {
+fn case_fingerprint(
+    cfg: &WorldConfig,
+    (source, excitation): (bench::Source, Excitation),
+    opts: &GapOptions,
+) -> String {
     let mut o = opts.clone();
     o.threads = 0;
     let world = match source {
         bench::Source::Simulator => format!("{cfg:?}"),
         bench::Source::Independent => String::new(),
     };
-    let text = format!("{}|{o:?}|{world}", env!("CARGO_PKG_VERSION"));
+    let text = format!("{}|{o:?}|{world}|{excitation:?}", env!("CARGO_PKG_VERSION"));
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in text.bytes() {
         h ^= u64::from(b);
@@ -1012,7 +1053,7 @@ fn load_case(
 
 fn benchmark(
     cfg: &WorldConfig,
-    source: bench::Source,
+    (source, excitation): (bench::Source, Excitation),
     n: usize,
     opts: &GapOptions,
     out: &Path,
@@ -1024,7 +1065,7 @@ fn benchmark(
     let cases_dir = out.join("cases");
     std::fs::create_dir_all(&cases_dir)
         .with_context(|| format!("creating {}", cases_dir.display()))?;
-    let fingerprint = case_fingerprint(cfg, source, opts);
+    let fingerprint = case_fingerprint(cfg, (source, excitation), opts);
     let mut reused = 0;
     let n_free = n.div_ceil(3).max(1);
     let total = n + n_free;
@@ -1054,7 +1095,16 @@ fn benchmark(
                 sc
             }
             None => {
-                let (_, _, sc) = bench::inspect_case(cfg, source, idx, free, opts.seed, opts)?;
+                let (_, _, sc) = bench::inspect_case_with_progress(
+                    cfg,
+                    source,
+                    excitation,
+                    idx,
+                    free,
+                    opts.seed,
+                    opts,
+                    &|_| {},
+                )?;
                 save_case(&path, source, opts.seed, &fingerprint, free, &sc)?;
                 sc
             }
@@ -1099,7 +1149,13 @@ fn benchmark(
     }
     // table: effect × hit rate × parameter error × gap shrink
     let mut md = String::new();
-    let _ = writeln!(md, "Data: {}, seed {}.\n", source_name(source), opts.seed);
+    let _ = writeln!(
+        md,
+        "Data: {}, seed {}, {}.\n",
+        source_name(source),
+        opts.seed,
+        excitation_name(excitation)
+    );
     let _ = writeln!(md, "| effect | data sets | named right (effect and joint) | median parameter error | worst parameter error | median gap shrink | worst gap shrink |");
     md.push_str("|---|---|---|---|---|---|---|\n");
     for e in Effect::ALL {
@@ -1187,7 +1243,7 @@ fn benchmark(
     let js = serde_json::json!({
         "cases": scores.iter().map(|(free, s)| serde_json::json!({"effect_free": free, "score": s})).collect::<Vec<_>>(),
         "exactly_right": t.exactly_right, "with_effects": t.with_effects,
-        "effect_free_with_finding": t.free_with_finding, "effect_free": t.effect_free, "source": source,
+        "effect_free_with_finding": t.free_with_finding, "effect_free": t.effect_free, "source": source, "excitation": excitation,
         "look_alikes": {"stick_band_joints": t.stick_bands, "load_sag_joints": t.load_sags,
             "exactly_right_if_counted": t.right_but_look_alikes,
             "effect_free_with_finding_if_counted": t.free_with_other_finding},
@@ -1213,7 +1269,8 @@ mod tests {
         let cfg = WorldConfig::embedded();
         let src = bench::Source::Independent;
         let opts = GapOptions::default();
-        let fp = case_fingerprint(&cfg, src, &opts);
+        let steps = (src, Excitation::Steps);
+        let fp = case_fingerprint(&cfg, steps, &opts);
         let hidden = bench::hidden_effects(&cfg, src, 3, false, 7);
         let found: Vec<(String, Vec<String>)> = hidden
             .iter()
@@ -1239,6 +1296,8 @@ mod tests {
             let h = bench::hidden_effects(&cfg, src, index, free, seed);
             load_case(&path, src, seed, fp, index, free, h)
         };
+        let err = |r: Result<Option<CaseScore>>| format!("{:#}", r.expect_err("must refuse"));
+        let err_fp = |r: Result<Option<CaseScore>>| err(r).contains("fingerprint");
         assert!(load(7, &fp, 3, false).unwrap().is_none(), "no file yet");
         save_case(&path, src, 7, &fp, false, &sc).unwrap();
         let back = load(7, &fp, 3, false).unwrap().expect("kept");
@@ -1259,14 +1318,17 @@ mod tests {
             threads: 2,
             ..opts.clone()
         };
-        assert_eq!(case_fingerprint(&cfg, src, &two), fp);
+        assert_eq!(case_fingerprint(&cfg, steps, &two), fp);
         let other = GapOptions {
             multibody: !opts.multibody,
             ..opts.clone()
         };
-        let other_fp = case_fingerprint(&cfg, src, &other);
+        let other_fp = case_fingerprint(&cfg, steps, &other);
         assert_ne!(other_fp, fp);
-        let err = |r: Result<Option<CaseScore>>| format!("{:#}", r.expect_err("must refuse"));
+        // other commands are other data
+        let doublets = case_fingerprint(&cfg, (src, Excitation::Doublets), &opts);
+        assert_ne!(doublets, fp);
+        assert!(err_fp(load(7, &doublets, 3, false)));
         let e = err(load(8, &fp, 3, false));
         assert!(e.contains(&path.display().to_string()), "{e}");
         assert!(e.contains("`seed` is 7, this run's is 8"), "{e}");

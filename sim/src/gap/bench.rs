@@ -5,7 +5,7 @@ use super::fit::Effect;
 use super::independent::{independent_case, record_independent, IndependentCase, Plant};
 use super::joints::{analyse_with_progress, Analysis, Progress};
 use super::model::ModelFile;
-use super::synth::{hidden_case, record, Case, HiddenEffect};
+use super::synth::{hidden_case, record, Case, Excitation, HiddenEffect};
 use super::GapOptions;
 use crate::config::WorldConfig;
 use crate::error::Result;
@@ -464,14 +464,17 @@ pub fn inspect_case(
     seed: u64,
     opts: &GapOptions,
 ) -> Result<(Recording, Analysis, CaseScore)> {
-    inspect_case_with_progress(base, source, index, effect_free, seed, opts, &|_| {})
+    let steps = Excitation::Steps;
+    inspect_case_with_progress(base, source, steps, index, effect_free, seed, opts, &|_| {})
 }
 
-/// [`inspect_case`], telling `progress` each stage of the analysis (`nao-kick gap
-/// --benchmark-case`).
+/// [`inspect_case`] on commands of `excitation`, telling `progress` each stage of the analysis
+/// (`nao-kick gap --benchmark-case`).
+#[allow(clippy::too_many_arguments)]
 pub fn inspect_case_with_progress(
     base: &WorldConfig,
     source: Source,
+    excitation: Excitation,
     index: usize,
     effect_free: bool,
     seed: u64,
@@ -481,11 +484,17 @@ pub fn inspect_case_with_progress(
     // the independent generator's plants, for the scorer (not the workflow): its load term
     let (rec, hidden, plants) = match source {
         Source::Simulator => {
-            let c = case(base, index, effect_free, seed);
+            let c = Case {
+                excitation,
+                ..case(base, index, effect_free, seed)
+            };
             (record(&c)?, c.hidden, None)
         }
         Source::Independent => {
-            let c = independent_case_at(index, effect_free, seed);
+            let c = IndependentCase {
+                excitation,
+                ..independent_case_at(index, effect_free, seed)
+            };
             (record_independent(&c), c.hidden, Some(c.plants))
         }
     };

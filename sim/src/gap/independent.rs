@@ -33,7 +33,7 @@
 //! - `gain`: the position loop's reference scaled by k = 1 ± 0.04–0.1 (about the joint's zero).
 
 use super::fit::Effect;
-use super::synth::{nth_effect_kind, HiddenEffect};
+use super::synth::{nth_effect_kind, Doublets, Excitation, HiddenEffect};
 use crate::joints::Joint;
 use crate::motor::data::{Recording, Series, Trial};
 use rand::seq::SliceRandom;
@@ -95,6 +95,8 @@ pub struct IndependentCase {
     pub seconds: f64,
     /// Seed of commands and noise.
     pub seed: u64,
+    /// What the commands excite.
+    pub excitation: Excitation,
 }
 
 /// The joint's command centre and half-range, rad (a hung-up NAO's legs).
@@ -193,20 +195,27 @@ pub fn independent_case(seed: u64, effects: usize, first: Effect) -> Independent
         trials: 11,
         seconds: 3.0,
         seed,
+        excitation: Excitation::Steps,
     }
 }
 
-/// One joint's command sequence for a trial: holds, steps and ramps inside the joint's range.
-fn commands(j: Joint, ticks: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
+/// One joint's command sequence for a trial: holds, steps and ramps inside the joint's range
+/// (with [`Excitation::Doublets`], half the small steps overshoot for their first tick).
+fn commands(j: Joint, ticks: usize, excitation: Excitation, rng: &mut ChaCha8Rng) -> Vec<f64> {
     let (c, half) = range(j);
     let (lo, hi) = (c - half, c + half);
     let mut q = c + rng.random_range(-0.5..0.5) * half;
     let mut out = Vec::with_capacity(ticks);
+    let mut doublets = Doublets::new(excitation, rng);
+    // the step that led to the coming hold, if the last move was one
+    let mut step: Option<f64> = None;
     while out.len() < ticks {
         let hold = (rng.random_range(0.2..0.5) / TICK_S) as usize;
-        for _ in 0..hold {
-            out.push(q);
+        let first = step.map_or(q, |from| doublets.first_tick(from, q, lo, hi));
+        for i in 0..hold {
+            out.push(if i == 0 { first } else { q });
         }
+        step = None;
         let size = (0.02f64.ln() + rng.random::<f64>() * (0.3f64 / 0.02).ln()).exp();
         let size = size * half / 0.3;
         let dir = if rng.random::<bool>() { 1.0 } else { -1.0 };
@@ -217,6 +226,7 @@ fn commands(j: Joint, ticks: usize, rng: &mut ChaCha8Rng) -> Vec<f64> {
             (q - dir * size).clamp(lo, hi)
         };
         if rng.random::<f64>() < 0.6 {
+            step = Some(q);
             q = target;
         } else {
             let speed = rng.random_range(0.5..3.0);
@@ -310,7 +320,7 @@ pub fn record_independent(case: &IndependentCase) -> Recording {
             ..Default::default()
         };
         for p in &case.plants {
-            let cmd = commands(p.joint, ticks, &mut rng);
+            let cmd = commands(p.joint, ticks, case.excitation, &mut rng);
             let mut s = p.rest(cmd[0]);
             // the delayed command at time t after the first logged tick: ticks before 0 hold cmd[0]
             let delayed = |t: f64| {
@@ -423,6 +433,39 @@ mod tests {
         };
         assert!((speed(&up) - 1.5).abs() < 1e-3, "up {}", speed(&up));
         assert!(speed(&down) > 5.0, "down {}", speed(&down));
+    }
+
+    #[test]
+    fn doublets_double_about_half_the_small_steps_and_no_ramp() {
+        use crate::gap::synth::doubled_steps;
+        let (mut doubled, mut small) = (0, 0);
+        for (i, j) in [Joint::LHipRoll, Joint::LKneePitch, Joint::RAnklePitch]
+            .into_iter()
+            .enumerate()
+        {
+            let rng = ChaCha8Rng::seed_from_u64(i as u64);
+            let (mut ra, mut rb) = (rng.clone(), rng);
+            let a = commands(j, 6000, Excitation::Steps, &mut ra);
+            let b = commands(j, 6000, Excitation::Doublets, &mut rb);
+            assert_eq!(ra.random::<u64>(), rb.random::<u64>());
+            // a ramp's ticks are small moves too, which doublets leave alone: count the steps,
+            // the moves between two holds
+            let (d, _) = doubled_steps(&a, &b);
+            doubled += d;
+            small += (2..a.len() - 1)
+                .filter(|&k| {
+                    a[k - 1] == a[k - 2]
+                        && a[k] != a[k - 1]
+                        && a[k + 1] == a[k]
+                        && (a[k] - a[k - 1]).abs() <= crate::gap::synth::DOUBLET_MAX_STEP_RAD
+                })
+                .count();
+        }
+        // a share of 0.5, less the doubled steps that would leave the joint's range; over this
+        // many steps a fair draw falls outside 30–70 % with a chance far below 1e-4
+        assert!(small >= 60, "{small} small steps");
+        let share = doubled as f64 / small as f64;
+        assert!((0.3..=0.7).contains(&share), "{doubled} of {small} doubled");
     }
 
     #[test]

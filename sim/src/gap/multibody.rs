@@ -261,6 +261,7 @@ mod tests {
             trials: 2,
             seconds: 0.6,
             seed: 7,
+            excitation: Default::default(),
         };
         let rec = record(&case).unwrap();
         let (back, truth) = replay(&world, &rec).unwrap();

@@ -264,6 +264,7 @@ mod tests {
             trials: 3,
             seconds: 1.5,
             seed: 11,
+            excitation: Default::default(),
         };
         let rec = record(&case).unwrap().as_written().unwrap();
         let test: BTreeSet<u64> = [2].into();
@@ -292,6 +293,7 @@ mod tests {
             trials: 3,
             seconds: 0.8,
             seed: 5,
+            excitation: Default::default(),
         };
         let rec = record(&case).unwrap().as_written().unwrap();
         // a robot that is not the one recorded, so that the sum is well above zero

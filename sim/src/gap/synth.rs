@@ -31,6 +31,59 @@ pub struct HiddenEffect {
     pub params: Vec<(&'static str, f64)>,
 }
 
+/// What the benchmark's commands excite beyond their holds and steps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Excitation {
+    /// Holds and steps (the independent generator adds ramps): the profile of sessions up to 34.
+    #[default]
+    Steps,
+    /// As `Steps`, and half the small steps are doublets: the first tick overshoots the new
+    /// command by the step's own size, the next comes back to it. The command so turns back while
+    /// the joint still moves, which is where gear play before the servo and dry friction part
+    /// (the play's target comes back by its width, the braked joint only stops; on steps alone
+    /// the two leave the same stick band). Only steps of up to [`DOUBLET_MAX_STEP_RAD`] are
+    /// doubled, so that the doubled step stays inside what the NAO's slowest leg motor
+    /// (11.85 rad/s, the ankle roll) can follow in one 10 ms tick: a limiter ahead of the play
+    /// would otherwise swallow the turn.
+    Doublets,
+}
+
+/// Share of the steps of up to [`DOUBLET_MAX_STEP_RAD`] that [`Excitation::Doublets`] doubles.
+pub const DOUBLET_SHARE: f64 = 0.5;
+/// Largest step that [`Excitation::Doublets`] doubles, rad.
+pub const DOUBLET_MAX_STEP_RAD: f64 = 0.05;
+
+/// Draws which steps of one joint's commands are doublets. Its own random stream, seeded from
+/// the command stream's state without advancing it, so that every other draw of a data set is
+/// the same under either excitation.
+pub(crate) struct Doublets {
+    rng: Option<ChaCha8Rng>,
+}
+
+impl Doublets {
+    pub(crate) fn new(excitation: Excitation, commands: &ChaCha8Rng) -> Self {
+        Doublets {
+            rng: (excitation == Excitation::Doublets)
+                .then(|| ChaCha8Rng::seed_from_u64(commands.clone().random::<u64>() ^ 0x646f_7562)),
+        }
+    }
+
+    /// The first tick's command of a step from `from` to `to` inside `[lo, hi]`.
+    pub(crate) fn first_tick(&mut self, from: f64, to: f64, lo: f64, hi: f64) -> f64 {
+        let Some(rng) = self.rng.as_mut() else {
+            return to;
+        };
+        let over = to + (to - from);
+        let draw = rng.random::<f64>() < DOUBLET_SHARE;
+        if draw && (to - from).abs() <= DOUBLET_MAX_STEP_RAD && (lo..=hi).contains(&over) {
+            over
+        } else {
+            to
+        }
+    }
+}
+
 /// A data set to record.
 #[derive(Clone, Debug)]
 pub struct Case {
@@ -46,15 +99,19 @@ pub struct Case {
     pub seconds: f64,
     /// Seed of the commands.
     pub seed: u64,
+    /// What the commands excite.
+    pub excitation: Excitation,
 }
 
 /// The command profile: every joint steps independently — step sizes 0.02–0.4 rad
 /// (log-uniform, both directions), holds of 0.2–0.5 s. Steps show dead time and rate limits, small
-/// reversing steps show play and friction, the many levels show offsets and gains.
+/// reversing steps show play and friction, the many levels show offsets and gains. With
+/// [`Excitation::Doublets`], half the small steps overshoot for their first tick.
 pub fn step_commands(
     world: &World,
     joints: &[Joint],
     seconds: f64,
+    excitation: Excitation,
     rng: &mut ChaCha8Rng,
 ) -> Vec<JointArray> {
     let dt = world.config().physics.control_dt_s;
@@ -70,15 +127,23 @@ pub fn step_commands(
             (spec.upper - 0.05).min(c + 0.4 * a),
         );
         let mut q = (c + a * rng.random_range(-0.2..0.2)).clamp(lo, hi);
+        let mut doublets = Doublets::new(excitation, rng);
+        let mut from = q;
         let mut k = 0;
         while k < n {
             let hold = (rng.random_range(0.2..0.5) / dt) as usize;
-            for _ in 0..hold {
+            let first = if k > 0 {
+                doublets.first_tick(from, q, lo, hi)
+            } else {
+                q
+            };
+            for i in 0..hold {
                 if k < n {
-                    out[k][j.index()] = q;
+                    out[k][j.index()] = if i == 0 { first } else { q };
                     k += 1;
                 }
             }
+            from = q;
             let size = a * (0.02f64.ln() + rng.random::<f64>() * (0.4f64 / 0.02).ln()).exp();
             let up = if rng.random::<bool>() { 1.0 } else { -1.0 };
             let t = q + up * size;
@@ -110,7 +175,13 @@ pub fn record(case: &Case) -> Result<Recording> {
     let mut rec = Recording::default();
     for id in 0..case.trials {
         world.reset(case.seed.wrapping_add(id as u64));
-        let cmds = step_commands(&world, &case.joints, case.seconds, &mut rng);
+        let cmds = step_commands(
+            &world,
+            &case.joints,
+            case.seconds,
+            case.excitation,
+            &mut rng,
+        );
         let (tr, _) = hung_trial(&mut world, id as u64, cmds, &case.joints)?;
         rec.trials.push(tr);
     }
@@ -335,6 +406,7 @@ pub fn hidden_case(base: &WorldConfig, seed: u64, effects: usize, first: Effect)
         trials: 11,
         seconds: 3.0,
         seed,
+        excitation: Excitation::Steps,
     }
 }
 
@@ -345,4 +417,71 @@ pub const DEMO_JOINTS: [Joint; 6] = Joint::LEFT_LEG;
 /// demo motor steps by 0.05–0.3 rad from rest, 11 times, recorded 0.15 s either side.
 pub fn demo_recording(base: &WorldConfig, seed: u64) -> Result<Recording> {
     crate::motor::identify::simulate_delay_experiment(base, &DEMO_JOINTS, 11, seed)
+}
+
+/// Checks that `doublets` is `steps` with some steps doubled for their first tick, as
+/// [`Excitation::Doublets`] documents it; returns (steps doubled, steps small enough to be).
+#[cfg(test)]
+pub(crate) fn doubled_steps(steps: &[f64], doublets: &[f64]) -> (usize, usize) {
+    assert_eq!(steps.len(), doublets.len());
+    let (mut doubled, mut small) = (0, 0);
+    for k in 1..steps.len() {
+        let (from, to) = (steps[k - 1], steps[k]);
+        let small_step = to != from && (to - from).abs() <= DOUBLET_MAX_STEP_RAD;
+        small += usize::from(small_step);
+        if doublets[k] == to {
+            continue;
+        }
+        assert!(
+            small_step,
+            "tick {k}: {from} → {to} changed to {}",
+            doublets[k]
+        );
+        assert_eq!(
+            doublets[k],
+            to + (to - from),
+            "tick {k}: not twice the step"
+        );
+        assert_eq!(
+            doublets.get(k + 1),
+            steps.get(k + 1),
+            "tick {k}: more than one tick"
+        );
+        assert_eq!(
+            steps.get(k + 1),
+            Some(&to),
+            "tick {k}: the step held for one tick only"
+        );
+        doubled += 1;
+    }
+    (doubled, small)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn doublets_double_about_half_the_small_steps_for_one_tick_and_change_nothing_else() {
+        let world = World::new(&WorldConfig::embedded()).unwrap();
+        let joints = [Joint::LHipRoll, Joint::LKneePitch, Joint::RAnkleRoll];
+        let rng = ChaCha8Rng::seed_from_u64(3);
+        let (mut ra, mut rb) = (rng.clone(), rng);
+        let a = step_commands(&world, &joints, 60.0, Excitation::Steps, &mut ra);
+        let b = step_commands(&world, &joints, 60.0, Excitation::Doublets, &mut rb);
+        // the command stream is not advanced by the doublets' own draws
+        assert_eq!(ra.random::<u64>(), rb.random::<u64>());
+        let (mut doubled, mut small) = (0, 0);
+        for j in joints {
+            let col = |c: &[JointArray]| c.iter().map(|q| q[j.index()]).collect::<Vec<_>>();
+            let (d, s) = doubled_steps(&col(&a), &col(&b));
+            doubled += d;
+            small += s;
+        }
+        // a share of 0.5, less the doubled steps that would leave the joint's range; over
+        // this many steps a fair draw falls outside 30–70 % with a chance far below 1e-4
+        assert!(small >= 60, "{small} small steps");
+        let share = doubled as f64 / small as f64;
+        assert!((0.3..=0.7).contains(&share), "{doubled} of {small} doubled");
+    }
 }

@@ -640,4 +640,58 @@ mod tests {
         // nothing of this without play: the motor itself settles on the command
         assert!((free[49] - 0.4).abs() < 1e-3, "{}", free[49]);
     }
+
+    #[test]
+    fn play_before_the_servo_and_dry_friction_leave_one_stick_band_on_steps_and_part_on_a_doublet()
+    {
+        // why the gap benchmark's doublets tell the two apart. A well-damped joint (D = 1.2,
+        // no overshoot) with 0.02 rad of play before the servo, or with dry friction of half
+        // that threshold: on a plain step both stop 0.01 short of the command. On a doublet
+        // (one tick at twice the step, then the step) the play's target has come back across
+        // its width and settles 0.01 above, while the braked joint arrives from below and stops
+        // 0.01 short: the two part by the whole band. Tolerance 2e-3 rad: friction stops the
+        // lag wherever its velocity first reverses inside the band.
+        let disc = Discretisation::default();
+        let model = |e: EffectSet| JointModel {
+            effects: e,
+            ..JointModel::plain(motor())
+        };
+        let play = model(EffectSet {
+            backlash: Some(Backlash {
+                enabled: true,
+                width_rad: 0.02,
+                after_motor: false,
+            }),
+            ..Default::default()
+        });
+        let friction = model(EffectSet {
+            coulomb_friction: Some(crate::effects::CoulombFriction {
+                enabled: true,
+                torque_nm: 0.0,
+                threshold_rad: Some(0.01),
+            }),
+            ..Default::default()
+        });
+        // from rest at 0.1 after a rise, a step up by 0.04 to 0.14
+        let mut step = vec![0.1; 10];
+        step.extend(vec![0.14; 50]);
+        let mut doublet = step.clone();
+        doublet[10] = 0.18;
+        let (p, f) = (
+            play.predict(&disc, &step, 0.09),
+            friction.predict(&disc, &step, 0.09),
+        );
+        assert!((p[59] - 0.13).abs() < 2e-3, "play on a step: {}", p[59]);
+        assert!((f[59] - 0.13).abs() < 2e-3, "friction on a step: {}", f[59]);
+        let (p, f) = (
+            play.predict(&disc, &doublet, 0.09),
+            friction.predict(&disc, &doublet, 0.09),
+        );
+        assert!((p[59] - 0.15).abs() < 2e-3, "play on a doublet: {}", p[59]);
+        assert!(
+            (f[59] - 0.13).abs() < 2e-3,
+            "friction on a doublet: {}",
+            f[59]
+        );
+    }
 }
