@@ -20,7 +20,9 @@
 //!   of 0.02°.
 //!
 //! Integrated by semi-implicit Euler at 0.5 ms. The commands mix steps (0.02–0.3 rad) and ramps
-//! (0.5–3 rad/s) with holds of 0.2–0.5 s, unlike the simulator benchmark's pure steps.
+//! (0.5–3 rad/s) with holds of 0.2–0.5 s, unlike the simulator benchmark's pure steps. With
+//! `Excitation::Doublets` (as in the simulator benchmark), half the steps of up to 0.05 rad
+//! overshoot by their own size for their first tick.
 //!
 //! Hidden effects, in this plant's own terms:
 //! - `delay`: the joint's transport delay 10–30 ms longer than the robot's;

@@ -35,7 +35,7 @@ pub struct HiddenEffect {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Excitation {
-    /// Holds and steps (the independent generator adds ramps): the profile of sessions up to 34.
+    /// Holds and steps (the independent generator adds ramps): the default profile.
     #[default]
     Steps,
     /// As `Steps`, and half the small steps are doublets: the first tick overshoots the new
