@@ -424,6 +424,8 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
                 match (c.effect.name(), c.after_motor) {
                     ("backlash", true) => " (after the motor)",
                     ("backlash", false) => " (before the servo)",
+                    ("velocity_limit", true) => " (in the servo)",
+                    ("velocity_limit", false) => " (on the target)",
                     _ => "",
                 },
                 c.params
@@ -439,15 +441,10 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
                     "—".to_string()
                 },
                 {
-                    // play's two placements are two candidates
+                    // play's two placements are two candidates, as are a velocity limit's
                     let same_place = |s: &nao_kick_sim::gap::joints::Step| {
-                        c.effect != Effect::Backlash
-                            || s.model
-                                .effects
-                                .backlash
-                                .as_ref()
-                                .is_some_and(|b| b.after_motor)
-                                == c.after_motor
+                        nao_kick_sim::gap::fit::second_placement(c.effect, &s.model)
+                            == c.after_motor
                     };
                     let added = j
                         .steps
@@ -456,8 +453,14 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
                     if c.passed && added.is_some_and(same_place) {
                         "✓ added".to_string()
                     } else if c.passed && added.is_some() {
-                        "✓ passed; the play placed the other way fits better and was added"
-                            .to_string()
+                        format!(
+                            "✓ passed; {} placed the other way fits better and was added",
+                            if c.effect == Effect::Backlash {
+                                "the play"
+                            } else {
+                                "the limit"
+                            }
+                        )
                     } else if c.passed {
                         "✓ passed; another effect that fits better was added".to_string()
                     } else {

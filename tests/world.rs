@@ -617,3 +617,64 @@ fn link_momenta_of_a_squatting_robot_sum_to_its_com_motion_and_balance_at_the_so
         "ZMP from momenta vs centre of pressure: RMS {rms_zmp} m"
     );
 }
+
+#[test]
+fn a_speed_limit_in_the_servo_caps_how_fast_the_joint_turns_and_not_where_it_ends() {
+    // LAnkleRoll, hung up, steps by 0.3 rad up and back with a limit of 1.5 rad/s upwards (its
+    // usual 11.85 rad/s downwards), once in the servo and once on the servo's target. In the
+    // servo it never turns faster than the limit upwards, and so takes at least 200 ms; it ends
+    // on its command, as the limit clamps the servo's speed, not its target; it gets there
+    // before the same limit on the target does, whose servo trails the ramp by its lag; and
+    // downwards it is fast.
+    let entry = "[actuator.joints.LAnkleRoll]\nvelocity_limit = { v_pos_rad_s = 11.85, v_neg_rad_s = 11.85 }";
+    assert!(
+        DEFAULT_WORLD_TOML.contains(entry),
+        "the LAnkleRoll entry is where the test expects it"
+    );
+    let with = |placement: &str| {
+        DEFAULT_WORLD_TOML.replacen(
+            entry,
+            &format!(
+                "[actuator.joints.LAnkleRoll]\nvelocity_limit = {{ v_pos_rad_s = 1.5, v_neg_rad_s = 11.85{placement} }}"
+            ),
+            1,
+        )
+    };
+    let run = |text: &str| {
+        let cfg = WorldConfig::from_toml_str(text, ConfigSource::default()).unwrap();
+        let mut w = World::new(&cfg).unwrap();
+        w.set_suspended(true);
+        let j = Joint::LAnkleRoll;
+        let mut cmd = *w.stand_pose();
+        let q0 = cmd[j.index()];
+        let _ = hold(&mut w, &cmd, 60, j, j);
+        let mut angles = vec![];
+        for (target, ticks) in [(q0 + 0.3, 60), (q0, 60)] {
+            cmd[j.index()] = target;
+            for _ in 0..ticks {
+                w.control_step(&cmd).unwrap();
+                angles.push(w.true_joint_angles()[j.index()] - q0);
+            }
+        }
+        angles
+    };
+    let (servo, target) = (run(&with(", in_servo = true")), run(&with("")));
+    let speeds = |a: &[f64]| -> Vec<f64> { a.windows(2).map(|w| (w[1] - w[0]) / 0.01).collect() };
+    let fastest = |v: &[f64]| v.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    // tolerance 5 %: the clamp acts through the servo's damping on the moving link, which the
+    // foot's weight and the solver's implicit step let run a little past the set speed
+    let up = fastest(&speeds(&servo[..60]));
+    assert!(up < 1.5 * 1.05 && up > 1.5 * 0.9, "up at {up} rad/s");
+    // still short of the command after 150 ms (the dead time is 30 ms on top)
+    assert!(servo[14] < 0.3 - 0.05, "at 150 ms: {}", servo[14]);
+    // on the command at the end of the hold (tolerance 5 mrad: the foot's weight sags the servo)
+    assert!((servo[59] - 0.3).abs() < 5e-3, "ends at {}", servo[59]);
+    let first_within = |a: &[f64]| a[..60].iter().position(|q| (q - 0.3).abs() < 0.01).unwrap();
+    assert!(
+        first_within(&servo) < first_within(&target),
+        "in the servo at tick {}, on the target at tick {}",
+        first_within(&servo),
+        first_within(&target)
+    );
+    assert!(fastest(&speeds(&servo[60..])) > 5.0, "downwards it is fast");
+}

@@ -52,7 +52,17 @@ pub(crate) fn is_zero(x: &f64) -> bool {
     *x == 0.0
 }
 
-/// Rate limit of the motor, possibly different per direction.
+/// Rate limit of the motor, possibly different per direction, in one of two places:
+/// - on the command (the default, `in_servo = false`): the servo's target moves towards the
+///   command no faster than the limit, and the servo follows that target with its own lag (a
+///   controller that ramps its set point);
+/// - in the servo (`in_servo = true`): the servo's position loop asks for a speed of at most the
+///   limit, and its own damping holds the joint to it (a motor that cannot turn faster: the
+///   position error is clamped, not the target).
+///
+/// On a step the two differ by the servo's lag: a ramped target leaves the joint 2DT·v behind
+/// the ramp and lets it settle with the full lag at the end, a clamped speed brings it up to the
+/// limit at once and into the target on the loop's remaining error.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VelocityLimit {
@@ -63,6 +73,9 @@ pub struct VelocityLimit {
     pub v_pos_rad_s: f64,
     /// Largest speed in the negative direction, rad/s (a positive number).
     pub v_neg_rad_s: f64,
+    /// Whether the limit acts in the servo rather than on its target (see above).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub in_servo: bool,
 }
 
 /// Gear play between motor and joint.
@@ -321,6 +334,11 @@ pub struct JointActuator {
     pub friction_torque: f64,
     /// Friction through the servo, rad (see [`CoulombFriction`]; applied by the world).
     pub stiction_rad: f64,
+    /// The speed limit in the servo, positive direction, rad/s (a [`VelocityLimit`] with
+    /// `in_servo`; applied by the world; infinite without one).
+    pub servo_v_pos: f64,
+    /// … and negative direction (a positive number).
+    pub servo_v_neg: f64,
     /// Half the play between the motor and the link, rad (a [`Backlash`] with `after_motor`;
     /// applied by the world, which keeps the motor's own angle).
     pub play_after_half_rad: f64,
@@ -343,10 +361,14 @@ impl JointActuator {
             .map_or((0.0, 0.0), |d| (d.delay_s, d.sensor_s));
         let sensor_cycles = (sensor_s / control_dt).round() as usize;
         let transport = (delay_s - control_dt - sensor_cycles as f64 * control_dt).max(0.0);
-        let (v_pos, v_neg) = effects
-            .velocity_limit
-            .as_ref()
-            .filter(|v| v.enabled)
+        let limit = effects.velocity_limit.as_ref().filter(|v| v.enabled);
+        let (v_pos, v_neg) = limit
+            .filter(|v| !v.in_servo)
+            .map_or((f64::INFINITY, f64::INFINITY), |v| {
+                (v.v_pos_rad_s, v.v_neg_rad_s)
+            });
+        let (servo_v_pos, servo_v_neg) = limit
+            .filter(|v| v.in_servo)
             .map_or((f64::INFINITY, f64::INFINITY), |v| {
                 (v.v_pos_rad_s, v.v_neg_rad_s)
             });
@@ -361,6 +383,8 @@ impl JointActuator {
             sensor_cycles,
             v_pos,
             v_neg,
+            servo_v_pos,
+            servo_v_neg,
             half_play: effects
                 .backlash
                 .as_ref()
@@ -539,6 +563,7 @@ mod tests {
                 enabled: true,
                 v_pos_rad_s: 2.0,
                 v_neg_rad_s: 1.0,
+                in_servo: false,
             }),
             ..Default::default()
         };
@@ -548,6 +573,38 @@ mod tests {
         assert!((a.servo_target(0, 0.01) - 0.02).abs() < 1e-12);
         a.command(1, -1.0);
         assert!((a.servo_target(1, 0.01) - 0.01).abs() < 1e-12);
+        assert!(a.servo_v_pos.is_infinite() && a.servo_v_neg.is_infinite());
+    }
+
+    #[test]
+    fn a_velocity_limit_in_the_servo_leaves_the_target_alone_and_goes_to_the_world() {
+        let set = EffectSet {
+            velocity_limit: Some(VelocityLimit {
+                enabled: true,
+                v_pos_rad_s: 2.0,
+                v_neg_rad_s: 1.0,
+                in_servo: true,
+            }),
+            ..Default::default()
+        };
+        let mut a = JointActuator::new(&set, 0.01, 0.01);
+        a.reset(0.0);
+        a.command(0, 1.0);
+        assert_eq!(a.servo_target(0, 0.01), 1.0);
+        assert_eq!((a.servo_v_pos, a.servo_v_neg), (2.0, 1.0));
+        // and a config file says so with `in_servo = true`, which is left out when false
+        let text = toml::to_string(&set).unwrap();
+        assert!(text.contains("in_servo = true"), "{text}");
+        let back: EffectSet = toml::from_str(&text).unwrap();
+        assert_eq!(back, set);
+        let on_target = EffectSet {
+            velocity_limit: Some(VelocityLimit {
+                in_servo: false,
+                ..set.velocity_limit.clone().unwrap()
+            }),
+            ..Default::default()
+        };
+        assert!(!toml::to_string(&on_target).unwrap().contains("in_servo"));
     }
 
     #[test]

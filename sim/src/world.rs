@@ -146,6 +146,7 @@ pub struct World {
     play_side: JointArray,
     /// Whether any joint has play after the motor.
     has_play_after: bool,
+    has_servo_limit: bool,
     stand: JointArray,
     targets: JointArray,
     commands: JointArray,
@@ -287,6 +288,7 @@ impl World {
                         enabled: true,
                         v_pos_rad_s: v,
                         v_neg_rad_s: v,
+                        in_servo: false,
                     });
                 }
                 JointActuator::new(&effects, dt, cfg.physics.control_dt_s)
@@ -299,6 +301,9 @@ impl World {
         stand[Joint::RHipYawPitch.index()] = stand[Joint::LHipYawPitch.index()];
         let has_stiction = actuators.iter().any(|a| a.stiction_rad > 0.0);
         let has_play_after = actuators.iter().any(|a| a.play_after_half_rad > 0.0);
+        let has_servo_limit = actuators
+            .iter()
+            .any(|a| a.servo_v_pos.is_finite() || a.servo_v_neg.is_finite());
         let mut world = World {
             cfg: cfg.clone(),
             desc,
@@ -324,6 +329,7 @@ impl World {
             motor_speed: [0.0; NUM_JOINTS],
             play_side: [0.0; NUM_JOINTS],
             has_play_after,
+            has_servo_limit,
             stand,
             targets: stand,
             commands: stand,
@@ -638,7 +644,7 @@ impl World {
     }
 
     fn physics_step(&mut self, dt: f64) -> Result<()> {
-        let (q_now, v_now) = if self.has_stiction || self.has_play_after {
+        let (q_now, v_now) = if self.has_stiction || self.has_play_after || self.has_servo_limit {
             (self.true_joint_angles(), self.joint_velocities())
         } else {
             ([0.0; NUM_JOINTS], [0.0; NUM_JOINTS])
@@ -728,6 +734,23 @@ impl World {
                 }
             }
             let link = mb.link_mut(id).expect("link");
+            let a = &self.actuators[j.index()];
+            if kp > 0.0 && kd > 0.0 && !held[j.index()] {
+                // a speed limit in the servo: the PD is a cascade kd·(v_ref − q̇) with
+                // v_ref = (kp/kd)·(target − q); past the limit v_ref is clamped, and the servo
+                // holds the joint to that speed with its damping alone
+                let v_ref = kp / kd * (target - q_now[j.index()]);
+                if v_ref > a.servo_v_pos || v_ref < -a.servo_v_neg {
+                    link.joint.data.set_motor(
+                        JointAxis::AngX,
+                        q_now[j.index()] as Real,
+                        v_ref.clamp(-a.servo_v_neg, a.servo_v_pos) as Real,
+                        0.0,
+                        kd as Real,
+                    );
+                    continue;
+                }
+            }
             link.joint.data.set_motor_position(
                 JointAxis::AngX,
                 target as Real,

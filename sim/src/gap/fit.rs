@@ -306,25 +306,46 @@ pub fn fit(
     fit_placed(base, disc, segs, spec, seed, None)
 }
 
-/// [`fit`] of play (`spec.effect` = backlash, on a model without play) at one placement only:
-/// before the servo (`after_motor` false) or between the motor and the link. The two placements
-/// are two structures, which the search judges as two candidates; [`fit`] is the better of the
-/// two in training, with the same starts and seeds.
-pub fn fit_play_at(
+/// [`fit`] of an effect that has two placements, at one of them only (`second`):
+/// - play (`spec.effect` = backlash, on a model without play): before the servo (`second`
+///   false) or between the motor and the link;
+/// - a velocity limit (on a model without one): on the servo's target (false) or in the servo
+///   (see [`VelocityLimit`]).
+///
+/// The two placements are two structures, which the search judges as two candidates; [`fit`] is
+/// the better of the two in training, with the same starts and seeds.
+pub fn fit_at(
     base: &JointModel,
     disc: &Discretisation,
     segs: &[Segment],
     spec: FitSpec,
     seed: u64,
-    after_motor: bool,
+    second: bool,
 ) -> (JointModel, f64) {
-    fit_placed(base, disc, segs, spec, seed, Some(after_motor))
+    fit_placed(base, disc, segs, spec, seed, Some(second))
 }
 
-/// Whether a play fit of `spec` on `base` may place the play either way (then
-/// [`fit_play_at`] fits one placement).
-pub fn play_placements(base: &JointModel, spec: FitSpec) -> bool {
-    spec.effect == Some(Effect::Backlash) && !base_has(base, spec.effect)
+/// Whether a fit of `spec` on `base` may place its effect either way (then [`fit_at`] fits one
+/// placement): play or a velocity limit on a model that has none yet.
+pub fn placements(base: &JointModel, spec: FitSpec) -> bool {
+    matches!(
+        spec.effect,
+        Some(Effect::Backlash) | Some(Effect::VelocityLimit)
+    ) && !base_has(base, spec.effect)
+}
+
+/// Whether `m`'s effect `eff` sits at its second placement ([`fit_at`]): play after the motor,
+/// a velocity limit in the servo.
+pub fn second_placement(eff: Effect, m: &JointModel) -> bool {
+    match eff {
+        Effect::Backlash => m.effects.backlash.as_ref().is_some_and(|b| b.after_motor),
+        Effect::VelocityLimit => m
+            .effects
+            .velocity_limit
+            .as_ref()
+            .is_some_and(|v| v.in_servo),
+        _ => false,
+    }
 }
 
 fn fit_placed(
@@ -355,6 +376,7 @@ fn fit_placed(
                     FitSpec::MOTOR,
                     seed ^ k ^ ((i as u64) << 20),
                     60,
+                    false,
                 );
                 if s < best.0 {
                     best = (s, m);
@@ -376,15 +398,37 @@ fn fit_placed(
         for (i, f) in [1.0, 2.5, 0.4].into_iter().enumerate() {
             let mut m = start.clone();
             m.motor.t_s = (m.motor.t_s * f).clamp(T_RANGE.0, T_RANGE.1);
-            let r = fit_with(&m, disc, segs, spec, seed ^ ((i as u64 + 1) << 12), 400);
+            let r = fit_with(
+                &m,
+                disc,
+                segs,
+                spec,
+                seed ^ ((i as u64 + 1) << 12),
+                400,
+                false,
+            );
             if best.as_ref().is_none_or(|b| r.1 < b.1) {
                 best = Some(r);
             }
         }
         return best.expect("three starts");
     }
+    if spec.effect == Some(Effect::VelocityLimit) && !base_has(&start, spec.effect) {
+        // on the target or in the servo, from the same start and seed
+        let mut best: Option<(JointModel, f64)> = None;
+        for in_servo in [false, true] {
+            if place.is_some_and(|p| p != in_servo) {
+                continue;
+            }
+            let r = fit_with(&start, disc, segs, spec, seed, 400, in_servo);
+            if best.as_ref().is_none_or(|b| r.1 < b.1) {
+                best = Some(r);
+            }
+        }
+        return best.expect("one placement at least");
+    }
     if sizes.is_empty() || base_has(&start, spec.effect) {
-        return fit_with(&start, disc, segs, spec, seed, 400);
+        return fit_with(&start, disc, segs, spec, seed, 400, false);
     }
     // play may sit before the servo or after the motor: both placements start from each size
     let places: &[bool] = if spec.effect == Some(Effect::Backlash) {
@@ -415,7 +459,7 @@ fn fit_placed(
                 threshold_rad: Some(w),
             });
         }
-        let r = fit_with(&m, disc, segs, spec, seed ^ (i as u64 + 1) << 8, 300);
+        let r = fit_with(&m, disc, segs, spec, seed ^ (i as u64 + 1) << 8, 300, false);
         if best.as_ref().is_none_or(|b| r.1 < b.1) {
             best = Some(r);
         }
@@ -426,6 +470,7 @@ fn fit_placed(
 fn base_has(m: &JointModel, e: Option<Effect>) -> bool {
     match e {
         Some(Effect::Backlash) => m.effects.backlash.as_ref().is_some_and(|b| b.enabled),
+        Some(Effect::VelocityLimit) => m.effects.velocity_limit.as_ref().is_some_and(|v| v.enabled),
         Some(Effect::CoulombFriction) => m
             .effects
             .coulomb_friction
@@ -442,12 +487,19 @@ fn fit_with(
     spec: FitSpec,
     seed: u64,
     evals_per_param: usize,
+    new_limit_in_servo: bool,
 ) -> (JointModel, f64) {
     // a switched-off effect does nothing: the fit neither starts from it nor keeps it
     let start = JointModel {
         effects: start.effects.in_force(),
         ..start.clone()
     };
+    // a limit the model has keeps its placement; a new one takes the one asked for
+    let in_servo = start
+        .effects
+        .velocity_limit
+        .as_ref()
+        .map_or(new_limit_in_servo, |v| v.in_servo);
     let asym = start.effects.velocity_limit.is_some() || spec.effect == Some(Effect::VelocityLimit);
     let fit_delay = spec.delay || spec.effect == Some(Effect::Delay) || spec.refit_delay;
     // parameter vector: x0 + scale·z
@@ -547,8 +599,12 @@ fn fit_with(
                 enabled: true,
                 v_pos_rad_s: p,
                 v_neg_rad_s: n,
+                in_servo,
             });
-            m.motor.v_max_rad_s = p.max(n);
+            if in_servo {
+                // the limit replaces the lag's own V_max; on the target it leaves it as it is
+                m.motor.v_max_rad_s = p.max(n);
+            }
             i += 2;
         } else {
             m.motor.v_max_rad_s = x[2].exp().clamp(V_MAX_FLOOR, 500.0);
@@ -757,13 +813,13 @@ mod tests {
             effect: Some(Effect::Backlash),
             refit_delay: false,
         };
-        assert!(play_placements(&base, spec));
+        assert!(placements(&base, spec));
         assert!(
-            !play_placements(&truth, spec),
+            !placements(&truth, spec),
             "a model with play keeps its placement"
         );
         let placed = |after: bool| {
-            let (m, s) = fit_play_at(&base, &disc, &segs, spec, 5, after);
+            let (m, s) = fit_at(&base, &disc, &segs, spec, 5, after);
             let b = m.effects.backlash.clone().expect("play fitted");
             assert_eq!(b.after_motor, after);
             (m, s, b.width_rad)

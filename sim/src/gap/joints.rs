@@ -95,7 +95,8 @@ pub struct Candidate {
     /// the candidate ended says so, with robot A's held-out error; its ratio and ΔBIC are then the
     /// look's own, on the lag model).
     pub why_not: Vec<String>,
-    /// For `backlash`: whether the fit placed the play after the motor.
+    /// Whether the fit placed the effect at its second place (`gap::fit::fit_at`): for
+    /// `backlash` the play after the motor, for `velocity_limit` the limit in the servo.
     pub after_motor: bool,
     /// Judged on a second look (`GapOptions::second_look_ratio`).
     pub second_look: bool,
@@ -1013,7 +1014,7 @@ fn analyse_at(
 
 /// Whether `eff` is play that `m` places after the motor (for the report).
 fn play_after_motor(eff: Effect, m: &JointModel) -> bool {
-    eff == Effect::Backlash && m.effects.backlash.as_ref().is_some_and(|b| b.after_motor)
+    super::fit::second_placement(eff, m)
 }
 
 /// The multibody term's servo matching per joint, as `multibody::apply` reports it.
@@ -1369,15 +1370,16 @@ fn search_joint(
         let mut near: Option<(f64, Step)> = None;
         // (effect, held-out ratio, training ΔBIC, model)
         let mut passed_models: Vec<(Effect, f64, f64, JointModel)> = vec![];
-        // play before the servo and play after the motor are two structures: two candidates,
-        // chosen between by held-out error like any two effects
+        // play before the servo and play after the motor are two structures, as are a velocity
+        // limit on the target and one in the servo: two candidates, chosen between by held-out
+        // error like any two effects
         let variants = Effect::ALL.into_iter().enumerate().flat_map(|(k, eff)| {
             let spec = FitSpec {
                 delay: false,
                 effect: Some(eff),
                 refit_delay: delay_found,
             };
-            let places: &[Option<bool>] = if super::fit::play_placements(&current, spec) {
+            let places: &[Option<bool>] = if super::fit::placements(&current, spec) {
                 &[Some(false), Some(true)]
             } else {
                 &[None]
@@ -1391,8 +1393,8 @@ fn search_joint(
             }
             let fit_seed = joint_seed(opts.seed, d.joint, 10 + 10 * round as u64 + k as u64);
             let (m1, s1) = match place {
-                Some(after) => {
-                    super::fit::fit_play_at(&current, disc, &d.train, spec, fit_seed, after)
+                Some(second) => {
+                    super::fit::fit_at(&current, disc, &d.train, spec, fit_seed, second)
                 }
                 None => fit(&current, disc, &d.train, spec, fit_seed),
             };
@@ -1712,9 +1714,11 @@ fn assemble(
                 .map(|(k, v)| format!("{k} = {v:.4}"))
                 .collect::<Vec<_>>()
                 .join(", "),
-            match (&st.model.effects.backlash, st.effect) {
-                (Some(b), Effect::Backlash) if b.after_motor => " (play after the motor)",
-                (Some(_), Effect::Backlash) => " (play before the servo)",
+            match (st.effect, super::fit::second_placement(st.effect, &st.model)) {
+                (Effect::Backlash, true) => " (play after the motor)",
+                (Effect::Backlash, false) => " (play before the servo)",
+                (Effect::VelocityLimit, true) => " (in the servo)",
+                (Effect::VelocityLimit, false) => " (on the servo's target)",
                 _ => "",
             },
             if st.heldout_sse_after < st.heldout_sse_before {
@@ -2068,6 +2072,7 @@ mod tests {
                 enabled: true,
                 v_pos_rad_s: v_pos,
                 v_neg_rad_s: v_neg,
+                in_servo: true,
             });
             m
         };

@@ -197,6 +197,7 @@ impl ModelFile {
                 enabled: true,
                 v_pos_rad_s: motor.v_max_rad_s,
                 v_neg_rad_s: motor.v_max_rad_s,
+                in_servo: false,
             });
         }
         let d = &self.actuator.default;

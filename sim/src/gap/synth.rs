@@ -273,6 +273,7 @@ pub fn apply(cfg: &mut WorldConfig, h: &HiddenEffect) {
                 enabled: true,
                 v_pos_rad_s: p("v_pos_rad_s"),
                 v_neg_rad_s: p("v_neg_rad_s"),
+                in_servo: false,
             })
         }
         Effect::Backlash => {

@@ -5,8 +5,10 @@
 //!
 //! Stages, in the simulator's order: gain on the command → dead time → gear play (backlash: the
 //! lag's target follows the command only once the play is taken up, as the simulator's servo
-//! target does) → second-order lag with its rate limit (the effect's v_pos / v_neg replace the
-//! motor's symmetric V_max) → sensor offset → quantisation. Coulomb friction given as `threshold_rad` acts inside the
+//! target does) → second-order lag with its rate limit. A `velocity_limit` on the target (the
+//! default placement) ramps the command ahead of the play at physics-step resolution, as the
+//! simulator does, and the lag keeps the motor's V_max; one `in_servo` replaces that V_max with
+//! its v_pos / v_neg → sensor offset → quantisation. Coulomb friction given as `threshold_rad` acts inside the
 //! lag, the way dry friction acts on a position servo (J q̈ = kp(u − q) − kd q̇ − τ_f sign q̇,
 //! divided by kp): while the joint moves, its target is shifted by the threshold against the
 //! motion; once it stops, it sticks until |K u − y| exceeds the threshold. Friction given only as
@@ -84,13 +86,20 @@ impl JointModel {
     fn lockstep(&self, disc: &Discretisation, runs: &[(&[f64], f64)]) -> Vec<Vec<f64>> {
         let e = &self.effects;
         let gain = e.gain.as_ref().filter(|g| g.enabled).map_or(1.0, |g| g.k);
-        let (v_pos, v_neg) = e
-            .velocity_limit
-            .as_ref()
-            .filter(|v| v.enabled)
+        // a limit in the servo replaces the lag's own V_max; one on the target ramps the
+        // command ahead of the play and the lag, which keeps its V_max
+        let limit = e.velocity_limit.as_ref().filter(|v| v.enabled);
+        let (v_pos, v_neg) = limit
+            .filter(|v| v.in_servo)
             .map_or((self.motor.v_max_rad_s, self.motor.v_max_rad_s), |v| {
                 (v.v_pos_rad_s, v.v_neg_rad_s)
             });
+        let ramp = limit
+            .filter(|v| !v.in_servo)
+            .map(|v| (-v.v_neg_rad_s, v.v_pos_rad_s));
+        if let Some((lo, hi)) = ramp {
+            assert!(lo <= hi, "velocity limits {lo} > {hi}");
+        }
         let play = e.backlash.as_ref().filter(|b| b.enabled);
         let half_play = play
             .filter(|b| !b.after_motor)
@@ -131,6 +140,7 @@ impl JointModel {
             y: q0.clone(),
             x: vec![0.0; q0.len()],
             target: q0.clone(),
+            ramped: q0.clone(),
             link: q0.clone(),
             // at rest: the reading minus the offset; the lag holds the command that keeps it
             hold: q0
@@ -163,6 +173,7 @@ impl JointModel {
             kg,
             half_play,
             h_max,
+            ramp,
         };
         // the command of sequence `s` at tick k (before 0 its holding command; past its end its
         // last one, which only pads a shorter sequence that is no longer read)
@@ -221,6 +232,8 @@ struct Step {
     half_play: f64,
     /// The longest substep, s.
     h_max: f64,
+    /// The rate limit on the target, (lowest, highest) speed in rad/s, if any.
+    ramp: Option<(f64, f64)>,
 }
 
 impl Step {
@@ -257,20 +270,39 @@ impl Step {
         if dt <= 0.0 {
             return;
         }
-        for (tgt, &u) in st.target.iter_mut().zip(&st.u) {
-            // gear play between motor and joint, as in the simulator: the target follows the
-            // (gained) command only once the play is taken up
-            let ku = self.kg * u;
-            if ku - *tgt > self.half_play {
-                *tgt = ku - self.half_play;
-            } else if *tgt - ku > self.half_play {
-                *tgt = ku + self.half_play;
-            }
-        }
         let n = ((dt / self.h_max).ceil() as usize).max(1);
         let h = dt / n as f64;
         let hk = h * self.inv_t;
+        if let Some((lo, hi)) = self.ramp {
+            // a rate limit on the target, as the simulator applies it at each physics step:
+            // the (gained) command is ramped, then taken through the play, every substep
+            let (lo, hi) = (lo * h, hi * h);
+            for _ in 0..n {
+                for ((tgt, r), &u) in st.target.iter_mut().zip(st.ramped.iter_mut()).zip(&st.u) {
+                    *r += (self.kg * u - *r).clamp(lo, hi);
+                    *tgt = self.through_play(*r, *tgt);
+                }
+                self.substeps(1, h, hk, st);
+            }
+            return;
+        }
+        for (tgt, &u) in st.target.iter_mut().zip(&st.u) {
+            *tgt = self.through_play(self.kg * u, *tgt);
+        }
         self.substeps(n, h, hk, st);
+    }
+
+    /// Gear play between motor and joint, as in the simulator: the target follows the (gained)
+    /// command `ku` only once the play is taken up.
+    #[inline(always)]
+    fn through_play(self, ku: f64, tgt: f64) -> f64 {
+        if ku - tgt > self.half_play {
+            ku - self.half_play
+        } else if tgt - ku > self.half_play {
+            ku + self.half_play
+        } else {
+            tgt
+        }
     }
 
     /// `n` substeps of `h` (`hk` = h/T) of every lane.
@@ -350,6 +382,8 @@ struct Lanes {
     x: Vec<f64>,
     /// The play's output: the target the lag sees, rad.
     target: Vec<f64>,
+    /// The command after a rate limit on the target (when the model has one), rad.
+    ramped: Vec<f64>,
     /// The link behind play after the motor, rad.
     link: Vec<f64>,
     /// The command that holds the joint at its starting reading.
@@ -471,12 +505,13 @@ mod tests {
         for i in 12..80 {
             assert!((d[i + 1] - base[i]).abs() < 1e-9, "tick {i}");
         }
-        // one-sided rate limit: the falling step is slower, the rising one not
+        // one-sided rate limit in the servo: the falling step is slower, the rising one not
         let v = with(EffectSet {
             velocity_limit: Some(VelocityLimit {
                 enabled: true,
                 v_pos_rad_s: 6.0,
                 v_neg_rad_s: 2.0,
+                in_servo: true,
             }),
             ..Default::default()
         });
@@ -574,27 +609,84 @@ mod tests {
         }
         assert_ne!(many[0], many[3], "different starts give different readings");
         // and without friction, where the lanes take the branch-free (vectorised) substeps:
-        // play before the servo, a one-sided rate limit, a whole-tick dead time
-        let m = JointModel {
-            effects: EffectSet {
-                backlash: Some(Backlash {
-                    enabled: true,
-                    width_rad: 0.015,
-                    after_motor: false,
-                }),
-                velocity_limit: Some(VelocityLimit {
-                    enabled: true,
-                    v_pos_rad_s: 6.0,
-                    v_neg_rad_s: 1.5,
-                }),
-                ..Default::default()
-            },
-            ..JointModel::plain(motor())
-        };
-        let many = m.predict_many(&disc, &runs);
-        for (r, got) in runs.iter().zip(&many) {
-            assert_eq!(*got, m.predict(&disc, r.0, r.1));
+        // play before the servo, a one-sided rate limit (in the servo, and on the target, which
+        // ramps each lane's target every substep), a whole-tick dead time
+        for in_servo in [true, false] {
+            let m = JointModel {
+                effects: EffectSet {
+                    backlash: Some(Backlash {
+                        enabled: true,
+                        width_rad: 0.015,
+                        after_motor: false,
+                    }),
+                    velocity_limit: Some(VelocityLimit {
+                        enabled: true,
+                        v_pos_rad_s: 6.0,
+                        v_neg_rad_s: 1.5,
+                        in_servo,
+                    }),
+                    ..Default::default()
+                },
+                ..JointModel::plain(motor())
+            };
+            let many = m.predict_many(&disc, &runs);
+            for (r, got) in runs.iter().zip(&many) {
+                assert_eq!(*got, m.predict(&disc, r.0, r.1));
+            }
         }
+    }
+
+    #[test]
+    fn a_limit_on_the_target_trails_its_ramp_by_the_lag_and_one_in_the_servo_caps_the_speed() {
+        // a 0.6 rad step at 2 rad/s, limited both ways (the lag's own V_max far above):
+        // - on the target, the command ramps for 300 ms and the lag follows the ramp 2DT·v
+        //   behind (T = 20 ms, D = 1.2: 96 mrad) once its transient has passed;
+        // - in the servo, the joint never turns faster than 2 rad/s, and it gets there sooner,
+        //   as nothing trails a ramp
+        // (tolerances: 1 mrad on the trail from 200 ms on, as the transient decays with the slow
+        // pole (D − √(D² − 1))/T = 27 /s, to 0.5 mrad by then; 1e-9 rad/s on the speed,
+        // rounding only)
+        let disc = Discretisation::default();
+        let m = MotorParams {
+            v_max_rad_s: 50.0,
+            delay_s: 0.0,
+            ..motor()
+        };
+        let mut u = vec![0.0; 5];
+        u.extend(vec![0.6; 60]);
+        let run = |in_servo: bool| {
+            JointModel {
+                effects: EffectSet {
+                    velocity_limit: Some(VelocityLimit {
+                        enabled: true,
+                        v_pos_rad_s: 2.0,
+                        v_neg_rad_s: 2.0,
+                        in_servo,
+                    }),
+                    ..Default::default()
+                },
+                ..JointModel::plain(m)
+            }
+            .predict(&disc, &u, 0.0)
+        };
+        let (target, servo) = (run(false), run(true));
+        // the ramp starts with the step's first interval (tick 5 → 6); each 1 ms substep ramps
+        // the target before the lag moves, so the lag runs one substep (2 mrad) of ramp ahead
+        let trail = 2.0 * m.d * m.t_s * 2.0 - 2.0 * disc.substep;
+        for k in 25..34 {
+            let ramp = 2.0 * (k - 5) as f64 * disc.control_dt;
+            assert!(
+                (ramp - trail - target[k]).abs() < 1e-3,
+                "tick {k}: {} against {}",
+                target[k],
+                ramp - trail
+            );
+        }
+        for w in servo.windows(2) {
+            assert!((w[1] - w[0]) / disc.control_dt <= 2.0 + 1e-9);
+        }
+        let first_within = |y: &[f64]| y.iter().position(|y| (y - 0.6).abs() < 0.01).unwrap();
+        assert!(first_within(&servo) < first_within(&target));
     }
 
     #[test]
