@@ -146,6 +146,7 @@ pub struct World {
     play_side: JointArray,
     /// Whether any joint has play after the motor.
     has_play_after: bool,
+    /// Whether any joint has a velocity limit in the servo.
     has_servo_limit: bool,
     stand: JointArray,
     targets: JointArray,
@@ -735,10 +736,11 @@ impl World {
             }
             let link = mb.link_mut(id).expect("link");
             let a = &self.actuators[j.index()];
-            if kp > 0.0 && kd > 0.0 && !held[j.index()] {
+            if self.has_servo_limit && kp > 0.0 && kd > 0.0 && !held[j.index()] {
                 // a speed limit in the servo: the PD is a cascade kd·(v_ref − q̇) with
                 // v_ref = (kp/kd)·(target − q); past the limit v_ref is clamped, and the servo
-                // holds the joint to that speed with its damping alone
+                // holds the joint to that speed with its damping alone (`q_now` is read only
+                // when some joint has such a limit)
                 let v_ref = kp / kd * (target - q_now[j.index()]);
                 if v_ref > a.servo_v_pos || v_ref < -a.servo_v_neg {
                     link.joint.data.set_motor(
