@@ -69,6 +69,9 @@ pub struct Step {
     /// Held-out RMSE (deg) before → after as the step was judged when it was found, when a later
     /// multibody term (the robot with the effects found) has replaced that of the search.
     pub found_heldout_rmse: Option<(f64, f64)>,
+    /// The parameters as the search fitted them, when the final refit (with the term of the
+    /// robot with the effects found) has moved them.
+    pub found_params: Option<Vec<(&'static str, f64)>>,
     /// The model after the step.
     #[serde(skip)]
     pub model: JointModel,
@@ -1020,8 +1023,11 @@ fn play_after_motor(eff: Effect, m: &JointModel) -> bool {
 /// The multibody term's servo matching per joint, as `multibody::apply` reports it.
 type TermReport = BTreeMap<String, super::multibody::MultibodyJoint>;
 
-/// `r` with its calibrated model and every step's model refitted (T, D, V_max) on `d`, and the
-/// held-out errors and residual features that go with them.
+/// `r` with its calibrated model and every step's model refitted on `d`: T, D, V_max, and the
+/// parameters of each effect the search found (fitted there with the search's term, which for a
+/// joint beside a missing effect is the term of a robot that moves unlike the data), each step
+/// from the one before it; with the held-out errors and residual features that go with them. A
+/// parameter fitted through replays on the robot (`on_robot`) stays as it is.
 fn refit_on(
     r: &JointResult,
     d: &JointData,
@@ -1029,30 +1035,102 @@ fn refit_on(
     dt: f64,
     seed: u64,
 ) -> JointResult {
-    let refit = |m: &JointModel| {
-        fit_lag(
-            m,
-            disc,
-            &d.train,
-            FitSpec::MOTOR,
-            joint_seed(seed, d.joint, 7),
-        )
-        .0
+    let refit = |m: &JointModel, effect: Option<Effect>, own_delay: bool| {
+        let spec = FitSpec {
+            effect,
+            refit_delay: own_delay,
+            ..FitSpec::MOTOR
+        };
+        let seed = joint_seed(seed, d.joint, 7);
+        match effect {
+            None => fit_lag(m, disc, &d.train, spec, seed).0,
+            // a stick band has a valley per size: from where it is and from the search's sizes
+            // (in its placement), the better in training
+            Some(e @ (Effect::Backlash | Effect::CoulombFriction)) => {
+                let here = fit(m, disc, &d.train, spec, seed);
+                let mut bare = m.clone();
+                let second = super::fit::second_placement(e, m);
+                match e {
+                    Effect::Backlash => bare.effects.backlash = None,
+                    _ => bare.effects.coulomb_friction = None,
+                }
+                let fresh = if e == Effect::Backlash {
+                    super::fit::fit_at(&bare, disc, &d.train, spec, seed, second)
+                } else {
+                    fit(&bare, disc, &d.train, spec, seed)
+                };
+                if fresh.1 < here.1 {
+                    fresh.0
+                } else {
+                    here.0
+                }
+            }
+            Some(_) => fit(m, disc, &d.train, spec, seed).0,
+        }
     };
     let mut r = r.clone();
-    r.models[1] = refit(&r.models[1]);
+    r.models[1] = refit(&r.models[1], None, false);
     r.calibrated = pair(&r.models[1], disc, d);
     let mut before = sse(&r.models[1], disc, &d.test).0;
+    let mut own_delay = false;
+    let mut prev: Option<JointModel> = None;
+    let mut done: Vec<Effect> = vec![];
     for st in r.steps.iter_mut() {
         let n = st.heldout_n;
         st.found_heldout_rmse.get_or_insert((
             rmse_deg(st.heldout_sse_before, n),
             rmse_deg(st.heldout_sse_after, n),
         ));
-        st.model = refit(&st.model);
+        // the effects of the steps before as they were refitted
+        if let Some(p) = &prev {
+            for &e in &done {
+                copy_effect(&p.effects, e, &mut st.model.effects);
+            }
+            if own_delay {
+                super::fit::set_delay(&mut st.model, p.delay_s());
+            }
+        }
+        let own = st.effect == Effect::Delay && !st.common;
+        own_delay |= own;
+        // a dead time of the joint's own is refitted from where it is, beside the lag
+        let effect = (!st.common && !own && st.on_robot.is_none()).then_some(st.effect);
+        st.model = refit(&st.model, effect, own_delay);
+        if !st.common && st.on_robot.is_none() {
+            let p = st.effect.params_of(&st.model);
+            st.found_params
+                .get_or_insert(std::mem::replace(&mut st.params, p));
+        }
         st.heldout_sse_before = before;
         st.heldout_sse_after = sse(&st.model, disc, &d.test).0;
         before = st.heldout_sse_after;
+        if st.effect != Effect::Delay {
+            done.push(st.effect);
+        }
+        prev = Some(st.model.clone());
+    }
+    // two effects on the joint: the first was refitted without the second, so each is fitted
+    // once more in the final model, in the order found
+    let refittable: Vec<usize> = (0..r.steps.len())
+        .filter(|&i| {
+            let st = &r.steps[i];
+            st.effect != Effect::Delay && !st.common && st.on_robot.is_none()
+        })
+        .collect();
+    if let (true, Some(last)) = (refittable.len() >= 2, r.steps.last()) {
+        let mut m = last.model.clone();
+        for &i in &refittable {
+            m = refit(&m, Some(r.steps[i].effect), own_delay);
+        }
+        for &i in &refittable {
+            let st = &mut r.steps[i];
+            let p = st.effect.params_of(&m);
+            st.found_params
+                .get_or_insert(std::mem::replace(&mut st.params, p));
+        }
+        if let Some(last) = r.steps.last_mut() {
+            last.heldout_sse_after = sse(&m, disc, &d.test).0;
+            last.model = m;
+        }
     }
     if let Some(last) = r.steps.last() {
         r.models[2] = last.model.clone();
@@ -1334,6 +1412,7 @@ fn search_joint(
                 replayed: None,
                 on_robot: None,
                 found_heldout_rmse: None,
+                found_params: None,
                 model: c.model.clone(),
             });
             current = c.model.clone();
@@ -1459,6 +1538,7 @@ fn search_joint(
                             replayed: None,
                             on_robot: None,
                             found_heldout_rmse: None,
+                            found_params: None,
                             model: m1,
                         },
                     ));
@@ -1706,7 +1786,7 @@ fn assemble(
             )
         } else {
             format!(
-            "{}: {}; fitted {}{} {} its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}{}{}{}",
+            "{}: {}; fitted {}{} {} its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}{}{}{}{}",
             results[j0].joint.name(),
             results[j0].features_before.summary(),
             st.params
@@ -1737,6 +1817,22 @@ fn assemble(
                     " with the final multibody term (the robot with the effects found); it was \
                      found with the search's term, where it cut {b:.2}° → {a:.2}°"
                 ),
+                _ => String::new(),
+            },
+            match &st.found_params {
+                // the parameters refitted with the final term moved
+                Some(p0)
+                    if (main_param(p0, st.effect) - main_param(&st.params, st.effect)).abs()
+                        > 0.01 * main_param(&st.params, st.effect).abs() =>
+                {
+                    format!(
+                        "; refitted with the final multibody term, from {} as the search fitted it",
+                        p0.iter()
+                            .map(|(k, v)| format!("{k} = {v:.4}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )
+                }
                 _ => String::new(),
             },
             match (st.replayed, st.runner_up, st.on_robot) {
@@ -1989,6 +2085,118 @@ mod tests {
         // an offset smaller than the smallest gain cannot be one
         let tiny = [("offset_rad", 0.0004)];
         assert!(not_departing(Effect::SensorOffset, &tiny, None, &o).is_some());
+    }
+
+    /// The final refit on the term of the robot with the effects found: each step's effect is
+    /// fitted again from where the search left it, a later step keeps the earlier one's refit
+    /// value, and a parameter fitted through replays on the robot is left alone.
+    #[test]
+    fn the_final_refit_moves_each_found_parameter_to_the_readings_and_keeps_one_fitted_on_the_robot(
+    ) {
+        use crate::effects::{CoulombFriction, SensorOffset};
+        use crate::motor::model::default_motor_params;
+        use rand::{Rng, SeedableRng};
+        let disc = Discretisation::default();
+        let mut plain = JointModel::plain(default_motor_params()[&Joint::LKneePitch]);
+        super::super::fit::set_delay(&mut plain, 0.03);
+        let with = |friction: f64, offset: Option<f64>| {
+            let mut m = plain.clone();
+            m.effects.coulomb_friction = Some(CoulombFriction {
+                enabled: true,
+                torque_nm: 0.0,
+                threshold_rad: Some(friction),
+            });
+            m.effects.sensor_offset = offset.map(|o| SensorOffset {
+                enabled: true,
+                offset_rad: o,
+            });
+            m
+        };
+        let truth = with(0.012, Some(0.02));
+        // holds and steps of seeded sizes, 3 s a trial, as the benchmark records them
+        let seg = |t: u64| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(t);
+            let mut q = 0.0;
+            let command: Vec<f64> = (0..300)
+                .map(|k| {
+                    if k % 30 == 10 {
+                        q = rng.random_range(-0.3..0.3);
+                    }
+                    q
+                })
+                .collect();
+            let measured = truth.predict(&disc, &command, 0.0);
+            Segment {
+                trial: t,
+                command,
+                measured,
+                multibody: vec![],
+            }
+        };
+        let d = JointData {
+            joint: Joint::LKneePitch,
+            train: (0..3).map(seg).collect(),
+            test: vec![seg(3)],
+        };
+        // as the search left them: the friction at half its size, the offset at 60 %
+        let step = |effect: Effect, model: JointModel| Step {
+            effect,
+            params: effect.params_of(&model),
+            heldout_sse_before: 0.0,
+            heldout_sse_after: 0.0,
+            heldout_n: 300,
+            delta_bic: -100.0,
+            train_rmse_deg: (0.0, 0.0),
+            runner_up: None,
+            common: false,
+            second_look: false,
+            alternative: None,
+            replayed: None,
+            on_robot: None,
+            found_heldout_rmse: None,
+            found_params: None,
+            model,
+        };
+        let zero = Rmse {
+            rmse: 0.0,
+            heldout_rmse: 0.0,
+        };
+        let r = JointResult {
+            joint: Joint::LKneePitch,
+            baseline: zero,
+            calibrated: zero,
+            final_: zero,
+            features_before: Features::default(),
+            features_after: Features::default(),
+            n_eff: 100.0,
+            steps: vec![
+                step(Effect::CoulombFriction, with(0.006, None)),
+                step(Effect::SensorOffset, with(0.006, Some(0.012))),
+            ],
+            candidates: vec![],
+            second_look: None,
+            models: [plain.clone(), plain.clone(), with(0.006, Some(0.012))],
+        };
+        let out = refit_on(&r, &d, &disc, disc.control_dt, 1);
+        let p = |i: usize| out.steps[i].params[0].1;
+        // noise-free readings of the chain itself: each parameter comes back within 5 % (the
+        // friction fitted once more beside the offset)
+        assert!((p(0) - 0.012).abs() < 0.05 * 0.012, "friction {}", p(0));
+        assert!((p(1) - 0.02).abs() < 0.05 * 0.02, "offset {}", p(1));
+        let fin = &out.models[2].effects;
+        let kept = fin
+            .coulomb_friction
+            .as_ref()
+            .unwrap()
+            .threshold_rad
+            .unwrap();
+        assert!((kept - 0.012).abs() < 0.05 * 0.012, "final friction {kept}");
+        assert!(out.steps[1].heldout_sse_after < out.steps[0].heldout_sse_before);
+        // a step whose parameter was fitted on the robot keeps it
+        let mut r2 = r.clone();
+        r2.steps[0].on_robot = Some((1.0, 1.0, 0.1, 0.05));
+        let out2 = refit_on(&r2, &d, &disc, disc.control_dt, 1);
+        assert_eq!(out2.steps[0].params[0].1, 0.006);
     }
 
     #[test]
