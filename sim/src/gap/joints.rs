@@ -1044,21 +1044,18 @@ fn refit_on(
         let seed = joint_seed(seed, d.joint, 7);
         match effect {
             None => fit_lag(m, disc, &d.train, spec, seed).0,
-            // a stick band has a valley per size: from where it is and from the search's sizes
-            // (in its placement), the better in training
-            Some(e @ (Effect::Backlash | Effect::CoulombFriction)) => {
+            // a stick band has a valley per size, and play and a velocity limit two placements:
+            // from where it is, and afresh from the search's sizes in either placement (the
+            // search chose with its own term), the better in training
+            Some(e @ (Effect::Backlash | Effect::CoulombFriction | Effect::VelocityLimit)) => {
                 let here = fit(m, disc, &d.train, spec, seed);
                 let mut bare = m.clone();
-                let second = super::fit::second_placement(e, m);
                 match e {
                     Effect::Backlash => bare.effects.backlash = None,
-                    _ => bare.effects.coulomb_friction = None,
+                    Effect::CoulombFriction => bare.effects.coulomb_friction = None,
+                    _ => bare.effects.velocity_limit = None,
                 }
-                let fresh = if e == Effect::Backlash {
-                    super::fit::fit_at(&bare, disc, &d.train, spec, seed, second)
-                } else {
-                    fit(&bare, disc, &d.train, spec, seed)
-                };
+                let fresh = fit(&bare, disc, &d.train, spec, seed);
                 if fresh.1 < here.1 {
                     fresh.0
                 } else {
@@ -2087,6 +2084,86 @@ mod tests {
         assert!(not_departing(Effect::SensorOffset, &tiny, None, &o).is_some());
     }
 
+    /// Noise-free readings of `truth` on LKneePitch: holds and steps of seeded sizes, 3 s a
+    /// trial, as the benchmark records them; trials 0–2 for training, 3 held out.
+    fn refit_data(truth: &JointModel, disc: &Discretisation) -> JointData {
+        use rand::{Rng, SeedableRng};
+        let seg = |t: u64| {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(t);
+            let mut q = 0.0;
+            let command: Vec<f64> = (0..300)
+                .map(|k| {
+                    if k % 30 == 10 {
+                        q = rng.random_range(-0.3..0.3);
+                    }
+                    q
+                })
+                .collect();
+            let measured = truth.predict(disc, &command, 0.0);
+            Segment {
+                trial: t,
+                command,
+                measured,
+                multibody: vec![],
+            }
+        };
+        JointData {
+            joint: Joint::LKneePitch,
+            train: (0..3).map(seg).collect(),
+            test: vec![seg(3)],
+        }
+    }
+
+    /// A joint's result as the search left it: `steps` (effect, model after it) on LKneePitch.
+    fn found_steps(calibrated: &JointModel, steps: Vec<(Effect, JointModel)>) -> JointResult {
+        let zero = Rmse {
+            rmse: 0.0,
+            heldout_rmse: 0.0,
+        };
+        let last = steps.last().map_or(calibrated.clone(), |s| s.1.clone());
+        JointResult {
+            joint: Joint::LKneePitch,
+            baseline: zero,
+            calibrated: zero,
+            final_: zero,
+            features_before: Features::default(),
+            features_after: Features::default(),
+            n_eff: 100.0,
+            steps: steps
+                .into_iter()
+                .map(|(effect, model)| Step {
+                    effect,
+                    params: effect.params_of(&model),
+                    heldout_sse_before: 0.0,
+                    heldout_sse_after: 0.0,
+                    heldout_n: 300,
+                    delta_bic: -100.0,
+                    train_rmse_deg: (0.0, 0.0),
+                    runner_up: None,
+                    common: false,
+                    second_look: false,
+                    alternative: None,
+                    replayed: None,
+                    on_robot: None,
+                    found_heldout_rmse: None,
+                    found_params: None,
+                    model,
+                })
+                .collect(),
+            candidates: vec![],
+            second_look: None,
+            models: [calibrated.clone(), calibrated.clone(), last],
+        }
+    }
+
+    /// The knee's default motor with the robot's 30 ms dead time.
+    fn knee_30ms() -> JointModel {
+        use crate::motor::model::default_motor_params;
+        let mut m = JointModel::plain(default_motor_params()[&Joint::LKneePitch]);
+        super::super::fit::set_delay(&mut m, 0.03);
+        m
+    }
+
     /// The final refit on the term of the robot with the effects found: each step's effect is
     /// fitted again from where the search left it, a later step keeps the earlier one's refit
     /// value, and a parameter fitted through replays on the robot is left alone.
@@ -2094,11 +2171,8 @@ mod tests {
     fn the_final_refit_moves_each_found_parameter_to_the_readings_and_keeps_one_fitted_on_the_robot(
     ) {
         use crate::effects::{CoulombFriction, SensorOffset};
-        use crate::motor::model::default_motor_params;
-        use rand::{Rng, SeedableRng};
         let disc = Discretisation::default();
-        let mut plain = JointModel::plain(default_motor_params()[&Joint::LKneePitch]);
-        super::super::fit::set_delay(&mut plain, 0.03);
+        let plain = knee_30ms();
         let with = |friction: f64, offset: Option<f64>| {
             let mut m = plain.clone();
             m.effects.coulomb_friction = Some(CoulombFriction {
@@ -2112,71 +2186,15 @@ mod tests {
             });
             m
         };
-        let truth = with(0.012, Some(0.02));
-        // holds and steps of seeded sizes, 3 s a trial, as the benchmark records them
-        let seg = |t: u64| {
-            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(t);
-            let mut q = 0.0;
-            let command: Vec<f64> = (0..300)
-                .map(|k| {
-                    if k % 30 == 10 {
-                        q = rng.random_range(-0.3..0.3);
-                    }
-                    q
-                })
-                .collect();
-            let measured = truth.predict(&disc, &command, 0.0);
-            Segment {
-                trial: t,
-                command,
-                measured,
-                multibody: vec![],
-            }
-        };
-        let d = JointData {
-            joint: Joint::LKneePitch,
-            train: (0..3).map(seg).collect(),
-            test: vec![seg(3)],
-        };
+        let d = refit_data(&with(0.012, Some(0.02)), &disc);
         // as the search left them: the friction at half its size, the offset at 60 %
-        let step = |effect: Effect, model: JointModel| Step {
-            effect,
-            params: effect.params_of(&model),
-            heldout_sse_before: 0.0,
-            heldout_sse_after: 0.0,
-            heldout_n: 300,
-            delta_bic: -100.0,
-            train_rmse_deg: (0.0, 0.0),
-            runner_up: None,
-            common: false,
-            second_look: false,
-            alternative: None,
-            replayed: None,
-            on_robot: None,
-            found_heldout_rmse: None,
-            found_params: None,
-            model,
-        };
-        let zero = Rmse {
-            rmse: 0.0,
-            heldout_rmse: 0.0,
-        };
-        let r = JointResult {
-            joint: Joint::LKneePitch,
-            baseline: zero,
-            calibrated: zero,
-            final_: zero,
-            features_before: Features::default(),
-            features_after: Features::default(),
-            n_eff: 100.0,
-            steps: vec![
-                step(Effect::CoulombFriction, with(0.006, None)),
-                step(Effect::SensorOffset, with(0.006, Some(0.012))),
+        let r = found_steps(
+            &plain,
+            vec![
+                (Effect::CoulombFriction, with(0.006, None)),
+                (Effect::SensorOffset, with(0.006, Some(0.012))),
             ],
-            candidates: vec![],
-            second_look: None,
-            models: [plain.clone(), plain.clone(), with(0.006, Some(0.012))],
-        };
+        );
         let out = refit_on(&r, &d, &disc, disc.control_dt, 1);
         let p = |i: usize| out.steps[i].params[0].1;
         // noise-free readings of the chain itself: each parameter comes back within 5 % (the
@@ -2192,11 +2210,46 @@ mod tests {
             .unwrap();
         assert!((kept - 0.012).abs() < 0.05 * 0.012, "final friction {kept}");
         assert!(out.steps[1].heldout_sse_after < out.steps[0].heldout_sse_before);
+        // the search's values are kept for the report
+        assert_eq!(
+            out.steps[0].found_params,
+            Some(vec![("threshold_rad", 0.006)])
+        );
         // a step whose parameter was fitted on the robot keeps it
         let mut r2 = r.clone();
         r2.steps[0].on_robot = Some((1.0, 1.0, 0.1, 0.05));
         let out2 = refit_on(&r2, &d, &disc, disc.control_dt, 1);
         assert_eq!(out2.steps[0].params[0].1, 0.006);
+    }
+
+    /// A velocity limit the search placed in the servo, where the readings' limit ramps the
+    /// servo's target: the final refit fits it afresh in both placements and keeps the better.
+    #[test]
+    fn the_final_refit_moves_a_velocity_limit_to_the_placement_the_readings_have() {
+        use crate::effects::VelocityLimit;
+        let disc = Discretisation::default();
+        let plain = knee_30ms();
+        let with = |v_neg: f64, in_servo: bool| {
+            let mut m = plain.clone();
+            m.effects.velocity_limit = Some(VelocityLimit {
+                enabled: true,
+                v_pos_rad_s: plain.motor.v_max_rad_s,
+                v_neg_rad_s: v_neg,
+                in_servo,
+            });
+            m
+        };
+        let d = refit_data(&with(1.5, false), &disc);
+        let r = found_steps(&plain, vec![(Effect::VelocityLimit, with(1.2, true))]);
+        let out = refit_on(&r, &d, &disc, disc.control_dt, 1);
+        let v = out.models[2].effects.velocity_limit.clone().unwrap();
+        assert!(!v.in_servo, "still in the servo: {v:?}");
+        // noise-free readings: the slow side within 5 %
+        assert!((v.v_neg_rad_s - 1.5).abs() < 0.05 * 1.5, "{v:?}");
+        let p = &out.steps[0].params;
+        assert!(p
+            .iter()
+            .any(|&(k, x)| k == "v_neg_rad_s" && x == v.v_neg_rad_s));
     }
 
     #[test]
