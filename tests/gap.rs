@@ -466,13 +466,14 @@ fn an_extra_dead_time_that_gains_enough_only_where_its_joint_moves_is_named_on_i
 }
 
 #[test]
-fn a_finding_that_the_final_term_does_not_bear_out_says_so_with_what_it_cut_when_found() {
+fn a_dead_time_found_with_the_search_term_is_refitted_on_the_final_term_and_cuts_the_error_there() {
     // the simulator's set 12 of seed 3 (fits seeded 3, as `gap --benchmark-case 12 --seed 3`):
     // a hip roll's dead time 10 ms beyond the robot's. The search finds it with the term of the
-    // robot as calibrated, where it halves the joint's held-out error; with the final term,
-    // replayed on the robot that has it, the refitted joint models leave the joint no better
-    // than without it. The report must not claim a cut there: the evidence says it does not cut
-    // with the final term, and gives the cut the search saw.
+    // robot as calibrated; with the final term, replayed on the robot that has it, the value the
+    // search fitted left the joint worse off than without it (until session 36: 0.093° → 0.109°
+    // held out). The final refit fits the dead time again on that term, so the finding must cut
+    // the joint's held-out error there with a dead time of its own (within the 20 % of
+    // the hidden one), and the evidence must give the search's value.
     use nao_kick_sim::gap::fit::Effect;
     let opts = GapOptions {
         seed: 3,
@@ -490,29 +491,41 @@ fn a_finding_that_the_final_term_does_not_bear_out_says_so_with_what_it_cut_when
     assert_eq!(sc.hidden.len(), 1);
     let h = &sc.hidden[0];
     assert_eq!(h.effect, Effect::Delay);
+    let truth = h.params[0].1;
     let jr = a.joints.iter().find(|r| r.joint == h.joint).unwrap();
     let step = jr.steps.iter().find(|s| s.effect == Effect::Delay).unwrap();
     assert!(
-        step.heldout_sse_after >= step.heldout_sse_before,
-        "the final term bears it out here: {} → {}",
+        step.heldout_sse_after < step.heldout_sse_before,
+        "the final term does not bear it out: {} → {}",
         step.heldout_sse_before,
         step.heldout_sse_after
     );
-    let (b, af) = step
-        .found_heldout_rmse
-        .expect("judged again on the final term");
-    assert!(af < b, "found without a cut: {b} → {af}");
+    let searched = step
+        .found_params
+        .as_ref()
+        .expect("refitted on the final term")[0]
+        .1;
+    let refitted = step.params[0].1;
+    assert!(
+        (refitted - searched).abs() > 1e-4,
+        "not refitted: {refitted}"
+    );
+    // the 20 %
+    assert!(
+        (refitted - truth).abs() < 0.2 * truth,
+        "{refitted} against {truth}"
+    );
     let f = a
         .report
         .findings
         .iter()
         .find(|f| f.effect == "delay")
         .unwrap();
-    assert!(f.heldout_rmse_after >= f.heldout_rmse_before);
+    assert!(f.heldout_rmse_after < f.heldout_rmse_before);
     assert!(
-        f.evidence.contains("does not cut its held-out RMSE")
-            && f.evidence
-                .contains(&format!("where it cut {b:.2}° → {af:.2}°")),
+        f.evidence.contains(&format!(
+            "refitted with the final multibody term, from delay_s = {searched:.4}"
+        )),
         "{}",
         f.evidence
     );
