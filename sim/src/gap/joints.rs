@@ -2252,6 +2252,61 @@ mod tests {
             .any(|&(k, x)| k == "v_neg_rad_s" && x == v.v_neg_rad_s));
     }
 
+    /// A finding that the final term does not bear out (its held-out error no lower with it):
+    /// the report must not claim a cut; the evidence says so and gives the cut the search saw.
+    #[test]
+    fn a_finding_that_the_final_term_does_not_bear_out_says_so_with_what_it_cut_when_found() {
+        use crate::effects::SensorOffset;
+        let disc = Discretisation::default();
+        let plain = knee_30ms();
+        let mut with = plain.clone();
+        with.effects.sensor_offset = Some(SensorOffset {
+            enabled: true,
+            offset_rad: 0.01,
+        });
+        let d = refit_data(&plain, &disc);
+        let mut r = found_steps(&plain, vec![(Effect::SensorOffset, with)]);
+        let st = &mut r.steps[0];
+        (st.heldout_sse_before, st.heldout_sse_after) = (1e-4, 2e-4);
+        st.found_heldout_rmse = Some((0.16, 0.08));
+        let a = assemble(
+            &ModelFile::default_model(),
+            std::slice::from_ref(&d),
+            vec![d.clone()],
+            vec![r],
+            Some(0.03),
+            &disc,
+        );
+        let f = &a.report.findings[0];
+        assert!(f.heldout_rmse_after >= f.heldout_rmse_before, "{f:?}");
+        assert!(
+            f.evidence.contains("does not cut its held-out RMSE")
+                && f.evidence.contains("where it cut 0.16° → 0.08°"),
+            "{}",
+            f.evidence
+        );
+        // one that the final term bears out claims its cut, and no other
+        let mut r2 = found_steps(&plain, vec![(Effect::SensorOffset, plain.clone())]);
+        (
+            r2.steps[0].heldout_sse_before,
+            r2.steps[0].heldout_sse_after,
+        ) = (2e-4, 1e-4);
+        r2.steps[0].found_heldout_rmse = Some((0.16, 0.08));
+        let a2 = assemble(
+            &ModelFile::default_model(),
+            std::slice::from_ref(&d),
+            vec![d.clone()],
+            vec![r2],
+            Some(0.03),
+            &disc,
+        );
+        let e = &a2.report.findings[0].evidence;
+        assert!(
+            e.contains(" cuts its held-out RMSE") && !e.contains("where it cut"),
+            "{e}"
+        );
+    }
+
     #[test]
     fn a_dead_times_second_look_is_judged_by_its_held_out_gain_where_the_joint_moves() {
         use crate::motor::model::default_motor_params;
