@@ -109,6 +109,10 @@ pub struct GapArgs {
     /// joint's own lag; see the README): joint models alone.
     #[arg(long)]
     no_multibody: bool,
+    /// Judge a joint's own dead time on its chain model alone: do not replay such a joint on
+    /// the final robot with its servo fitted to the readings (faster, about 15-30 s a joint).
+    #[arg(long)]
+    no_delay_on_robot: bool,
     /// Worker threads.
     #[arg(long, default_value_t = 2)]
     threads: usize,
@@ -124,6 +128,7 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
         seed: a.seed,
         threads: a.threads,
         multibody: !a.no_multibody,
+        delay_on_robot: !a.no_delay_on_robot,
         ..Default::default()
     };
     if let Some(n) = a.benchmark {
@@ -353,6 +358,32 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
                 .join(", ")
         );
     }
+    for j in &an.joints {
+        if let Some(rf) = &j.on_robot_final {
+            let _ = writeln!(
+                md,
+                "\n{} has a dead time of its own, so it was also replayed on the final robot \
+                 (the model's robot with the effects found, its servo fitted to the training \
+                 readings through {} replays: kp × {:.2}, kd × {:.2}): {:.3}° training, {:.3}° \
+                 held out, against its chain model's {:.3}° and {:.3}°. {}",
+                j.joint.name(),
+                rf.replays,
+                rf.kp_scale,
+                rf.kd_scale,
+                rf.robot.rmse,
+                rf.robot.heldout_rmse,
+                rf.chain.rmse,
+                rf.chain.heldout_rmse,
+                if rf.used {
+                    "The replay follows the training readings closer, so its errors are the \
+                     joint's final ones and its plot shows the replay."
+                } else {
+                    "The chain model follows the training readings closer and stays the final \
+                     model."
+                }
+            );
+        }
+    }
     if let Some(mb) = &an.report.calibration.multibody {
         md.push_str(
             "\nMultibody term (calibration, not a finding): the commands replayed on the model's \
@@ -478,7 +509,13 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
             let d = &an.data[ji];
             let seg = &d.test[0];
             let before = seg.predict(&j.models[1], &disc);
-            let after = seg.predict(&j.models[2], &disc);
+            // a joint whose final errors are its replay on the final robot shows that replay
+            let after = match &j.on_robot_final {
+                Some(rf) if rf.used && rf.heldout_trace.len() == seg.measured.len() => {
+                    rf.heldout_trace.clone()
+                }
+                _ => seg.predict(&j.models[2], &disc),
+            };
             let name = format!("joint_{}.svg", j.joint.name());
             joint_plot(
                 &out.join(&name),
@@ -710,7 +747,51 @@ fn benchmark_case(
         if sc.hit { "named right" } else { "MISSED" },
         sc.shrink
     );
+    if let Some(c) = sc.truth_shrink {
+        println!(
+            "the truth itself on the model's robot (the servos the data do not show at the \
+             model's gains) would shrink the gap {c:.2}×"
+        );
+    }
     Ok(())
+}
+
+/// The data sets with effects whose gap shrank less than 3×, each with the shrink the truth
+/// itself reaches on the model's robot ([`bench::truth_shrink`]).
+fn short_shrinks_section(md: &mut String, scores: &[(bool, CaseScore)]) {
+    let short: Vec<&CaseScore> = scores
+        .iter()
+        .filter(|(free, s)| !free && !s.hidden.is_empty() && !(s.shrink >= 3.0))
+        .map(|(_, s)| s)
+        .collect();
+    if short.is_empty() {
+        return;
+    }
+    md.push_str(
+        "\n## Data sets whose gap shrank less than 3×\n\nEach with the shrink of the truth \
+         itself replayed on the model's robot: the data's robot with its hidden effects and every \
+         recorded servo's true gains, the servos the recording does not show at the model's \
+         gains (nothing in the CSV tells them). The scorer uses the truth; the workflow never \
+         sees it. Where that is under 3×, knowing every hidden parameter and every recorded \
+         servo exactly would not reach 3× on the model's robot either.\n\n\
+         | data set | hidden | gap shrink | the truth on the model's robot |\n|---|---|---|---|\n",
+    );
+    for s in short {
+        let hidden: Vec<String> = s
+            .hidden
+            .iter()
+            .map(|h| format!("{} on {}", h.effect.name(), h.joint.name()))
+            .collect();
+        let _ = writeln!(
+            md,
+            "| {} | {} | {:.2}× | {} |",
+            s.index,
+            hidden.join(", "),
+            s.shrink,
+            s.truth_shrink
+                .map_or("— (not measured)".to_string(), |c| format!("{c:.2}×"))
+        );
+    }
 }
 
 fn excitation_name(e: Excitation) -> &'static str {
@@ -922,6 +1003,9 @@ struct CaseFile {
     /// None where the run's shrink was not finite (JSON has no NaN).
     shrink: Option<f64>,
     analyse_s: f64,
+    /// The shrink the truth reaches on the model's robot (absent in files of earlier runs).
+    #[serde(default)]
+    truth_shrink: Option<f64>,
     look_alikes: Vec<(bench::LookAlike, String)>,
 }
 
@@ -980,6 +1064,7 @@ fn save_case(
         param_error: sc.param_error.clone(),
         shrink: sc.shrink.is_finite().then_some(sc.shrink),
         analyse_s: sc.analyse_s,
+        truth_shrink: sc.truth_shrink,
         look_alikes: sc.look_alikes.clone(),
     };
     write_atomic(path, serde_json::to_string_pretty(&f)?.as_bytes())
@@ -1050,6 +1135,7 @@ fn load_case(
         param_error: f.param_error,
         shrink: f.shrink.unwrap_or(f64::NAN),
         analyse_s: f.analyse_s,
+        truth_shrink: f.truth_shrink,
         look_alikes: f.look_alikes,
     }))
 }
@@ -1241,6 +1327,7 @@ fn benchmark(
             t.effect_free,
         );
     }
+    short_shrinks_section(&mut md, &scores);
     misses_section(&mut md, source, &scores, opts.seed);
     println!("{md}");
     let js = serde_json::json!({
@@ -1292,6 +1379,7 @@ mod tests {
             param_error: vec![Some(0.05); hidden.len()],
             shrink: 6.5,
             analyse_s: 12.0,
+            truth_shrink: None,
             look_alikes: vec![(bench::LookAlike::StickBand, "LKneePitch".into())],
         };
         let path = case_path(dir.path(), 3, false);
@@ -1369,6 +1457,7 @@ mod tests {
                 param_error: sc.param_error.clone(),
                 shrink: None,
                 analyse_s: 1.0,
+                truth_shrink: None,
                 look_alikes: vec![],
             })
             .unwrap(),
@@ -1381,6 +1470,63 @@ mod tests {
         v.as_object_mut().unwrap().remove("extra");
         std::fs::write(&path, v.to_string()).unwrap();
         assert!(load(7, &fp, 3, false).unwrap().unwrap().shrink.is_nan());
+    }
+
+    /// The table rows of `md` that start with a data-set number.
+    fn numbered_rows(md: &str) -> Vec<&str> {
+        md.lines()
+            .filter(|l| {
+                l.strip_prefix("| ")
+                    .is_some_and(|r| r.starts_with(|c: char| c.is_ascii_digit()))
+            })
+            .collect()
+    }
+
+    /// Each data set with effects whose gap shrank less than 3× is listed with the shrink the
+    /// truth reaches on the model's robot; sets at 3× or more, effect-free sets and a run with
+    /// no short set add nothing.
+    #[test]
+    fn the_benchmark_lists_each_set_short_of_3x_with_the_truths_own_shrink() {
+        let case = bench::case(&WorldConfig::embedded(), 24, false, 3);
+        let sc = |index, shrink, truth_shrink| CaseScore {
+            index,
+            hidden: case.hidden.clone(),
+            found: vec![],
+            hit: true,
+            param_error: vec![None; case.hidden.len()],
+            shrink,
+            analyse_s: 0.0,
+            truth_shrink,
+            look_alikes: vec![],
+        };
+        let mut md = String::new();
+        short_shrinks_section(
+            &mut md,
+            &[
+                (false, sc(24, 2.05, Some(2.53))),
+                (false, sc(12, 2.76, None)),
+                (false, sc(3, 3.0, None)),
+                (true, sc(0, 1.0, None)),
+                (false, sc(7, f64::NAN, None)),
+            ],
+        );
+        let rows = numbered_rows(&md);
+        let h = &case.hidden[0];
+        assert_eq!(
+            rows[0],
+            format!(
+                "| 24 | {} on {} | 2.05× | 2.53× |",
+                h.effect.name(),
+                h.joint.name()
+            )
+        );
+        assert!(rows[1].starts_with("| 12 |") && rows[1].ends_with("| — (not measured) |"));
+        // a shrink that is not a number is short of 3× too
+        assert!(rows[2].starts_with("| 7 |"), "{md}");
+        assert_eq!(rows.len(), 3, "{md}");
+        let mut none = String::new();
+        short_shrinks_section(&mut none, &[(false, sc(3, 3.5, None))]);
+        assert!(none.is_empty());
     }
 
     /// A miss of the independent benchmark is listed with what was hidden, what was named and
@@ -1407,6 +1553,7 @@ mod tests {
             param_error: vec![None; case.hidden.len()],
             shrink: 1.0,
             analyse_s: 0.0,
+            truth_shrink: None,
             look_alikes: vec![],
         };
         let right = CaseScore {
@@ -1421,13 +1568,7 @@ mod tests {
             &[(false, right), (false, miss)],
             1,
         );
-        let rows: Vec<&str> = md
-            .lines()
-            .filter(|l| {
-                l.strip_prefix("| ")
-                    .is_some_and(|r| r.starts_with(|c: char| c.is_ascii_digit()))
-            })
-            .collect();
+        let rows = numbered_rows(&md);
         assert_eq!(rows.len(), 1, "only the miss is listed: {md}");
         let row = rows[0];
         assert!(row.starts_with("| 15 |"), "{row}");
@@ -1483,6 +1624,7 @@ mod tests {
             hidden,
             shrink,
             analyse_s: s,
+            truth_shrink: None,
             look_alikes: vec![],
         };
         let scores = vec![

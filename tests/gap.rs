@@ -466,14 +466,19 @@ fn an_extra_dead_time_that_gains_enough_only_where_its_joint_moves_is_named_on_i
 }
 
 #[test]
-fn a_dead_time_found_with_the_search_term_is_refitted_on_the_final_term_and_cuts_the_error_there() {
+fn a_dead_time_found_with_the_search_term_is_refitted_on_the_final_term_and_judged_on_the_final_robot(
+) {
     // the simulator's set 12 of seed 3 (fits seeded 3, as `gap --benchmark-case 12 --seed 3`):
     // a hip roll's dead time 10 ms beyond the robot's. The search finds it with the term of the
     // robot as calibrated; with the final term, replayed on the robot that has it, the value the
     // search fitted left the joint worse off than without it (until session 36: 0.093° → 0.109°
     // held out). The final refit fits the dead time again on that term, so the finding must cut
     // the joint's held-out error there with a dead time of its own (within the 20 % of
-    // the hidden one), and the evidence must give the search's value.
+    // the hidden one), and the evidence must give the search's value. A joint with a dead time
+    // of its own is then replayed on the final robot with its servo fitted to the training
+    // readings: the replay follows them closer than the chain model (a lag plus the term), so
+    // its errors must be the joint's final ones, in the finding, the stages and the evidence,
+    // and it must follow the held-out readings closer too (0.034° against 0.072° in session 38).
     use nao_kick_sim::gap::fit::Effect;
     let opts = GapOptions {
         seed: 3,
@@ -529,6 +534,27 @@ fn a_dead_time_found_with_the_search_term_is_refitted_on_the_final_term_and_cuts
         "{}",
         f.evidence
     );
+    let rf = jr
+        .on_robot_final
+        .as_ref()
+        .expect("replayed on the final robot");
+    assert!(rf.used && rf.robot.rmse < rf.chain.rmse, "{rf:?}");
+    assert!(rf.robot.heldout_rmse < rf.chain.heldout_rmse, "{rf:?}");
+    assert_eq!(jr.final_, rf.robot);
+    assert!((f.heldout_rmse_after - rf.robot.heldout_rmse).abs() < 1e-9);
+    assert!(
+        f.evidence.contains("replayed on the final robot"),
+        "{}",
+        f.evidence
+    );
+    // only a joint with a dead time of its own is replayed, and the report's final error and
+    // its last stage count the replay alike
+    assert!(a
+        .joints
+        .iter()
+        .filter(|r| r.joint != h.joint)
+        .all(|r| r.on_robot_final.is_none()));
+    assert_eq!(a.report.final_, a.stages.last().unwrap().1);
 }
 
 #[test]

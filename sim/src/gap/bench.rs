@@ -12,6 +12,7 @@ use crate::error::Result;
 use crate::joints::Joint;
 use crate::motor::data::Recording;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeSet;
 
 /// The score of one data set.
 #[derive(Clone, Debug, Serialize)]
@@ -30,6 +31,9 @@ pub struct CaseScore {
     pub shrink: f64,
     /// Seconds spent analysing.
     pub analyse_s: f64,
+    /// The shrink the truth itself reaches on the model's robot, for a simulator data set whose
+    /// shrink is under 3× ([`truth_shrink`]); None where it was not measured.
+    pub truth_shrink: Option<f64>,
     /// Misses that these data cannot settle, by joint ([`LookAlike`]). They stay misses: the
     /// benchmark reports them so that a reader can see what the hit rate would be if they counted.
     pub look_alikes: Vec<(LookAlike, String)>,
@@ -256,6 +260,7 @@ pub fn score(index: usize, hidden: &[HiddenEffect], a: &Analysis, analyse_s: f64
             (before / after).sqrt()
         },
         analyse_s,
+        truth_shrink: None,
         look_alikes: stick_band_swaps(hidden, a),
     }
 }
@@ -507,7 +512,80 @@ pub fn inspect_case_with_progress(
         sc.look_alikes
             .extend(load_sag_offsets(&hidden, &a, &plants, &rec));
     }
+    if let (Source::Simulator, false) = (source, hidden.is_empty() || sc.shrink >= 3.0) {
+        let world = case(base, index, effect_free, seed).world;
+        sc.truth_shrink = truth_shrink(&world, &rec, &hidden, &a)?;
+    }
     Ok((rec, a, sc))
+}
+
+/// How far the held-out gap of the hidden effects' joints would shrink if the analysis found
+/// the whole truth that the recording can show ([`truth_on_model_robot`]), over the calibrated
+/// model's held-out error: what knowing every hidden parameter and every recorded servo exactly
+/// would reach on the model's robot, a reference for the benchmark's shrink that the data set
+/// itself sets (not a strict bound: a joint model fitted to the readings may absorb some of
+/// what the unseen servos do). The scorer uses the truth; the workflow never sees it. None when no hidden joint is in the
+/// analysis.
+pub fn truth_shrink(
+    world: &WorldConfig,
+    rec: &Recording,
+    hidden: &[HiddenEffect],
+    a: &Analysis,
+) -> Result<Option<f64>> {
+    let (mut before, mut after) = (0.0, 0.0);
+    let joints: BTreeSet<Joint> = hidden.iter().map(|h| h.joint).collect();
+    for j in joints {
+        let Some(i) = a.joints.iter().position(|r| r.joint == j) else {
+            continue;
+        };
+        let ids: BTreeSet<u64> = a.data[i].test.iter().map(|s| s.trial).collect();
+        if let Some(e) = truth_on_model_robot(world, rec, j, &ids)? {
+            before += a.joints[i].calibrated.heldout_rmse.powi(2);
+            after += e.powi(2);
+        }
+    }
+    Ok((after > 0.0).then(|| (before / after).sqrt()))
+}
+
+/// RMSE (deg) of `joint`'s readings in the trials `ids` of `rec` against the data's own robot
+/// `world` replayed with every servo the recording does not show put back at the model's
+/// gains (nothing in the CSV tells them): the truth as far as the recording can show it. None
+/// when the trials do not have the joint.
+pub fn truth_on_model_robot(
+    world: &WorldConfig,
+    rec: &Recording,
+    joint: Joint,
+    ids: &BTreeSet<u64>,
+) -> Result<Option<f64>> {
+    let recorded: BTreeSet<Joint> = rec
+        .trials
+        .iter()
+        .flat_map(|t| t.joints.keys().copied())
+        .collect();
+    let model_robot = ModelFile::default_model().apply_to_world(&WorldConfig::embedded());
+    let mut robot = world.clone();
+    for j in crate::motor::identify::leg_motors() {
+        if !recorded.contains(&j) {
+            robot
+                .servo
+                .joints
+                .insert(j.name().to_string(), model_robot.gains_for(j).clone());
+        }
+    }
+    let mut w = crate::world::World::new(&robot)?;
+    let (mut s, mut n) = (0.0, 0usize);
+    for t in rec.trials.iter().filter(|t| ids.contains(&t.id)) {
+        let Some(sj) = t.joints.get(&joint) else {
+            continue;
+        };
+        if let Some((_, q)) = super::multibody::replay_trial(&mut w, t, |_| true)? {
+            for (x, m) in q[&joint].iter().zip(&sj.measured) {
+                s += (x - m) * (x - m);
+                n += 1;
+            }
+        }
+    }
+    Ok((n > 0).then(|| (s / n as f64).sqrt().to_degrees()))
 }
 
 /// Records and analyses one benchmark case with the shipped default model.
@@ -560,6 +638,7 @@ mod tests {
             hit: false,
             shrink: 1.0,
             analyse_s: 0.0,
+            truth_shrink: None,
             look_alikes: vec![],
         }
     }
@@ -683,6 +762,7 @@ mod tests {
                     param_error: vec![],
                     shrink: 1.0,
                     analyse_s: 0.0,
+                    truth_shrink: None,
                     look_alikes: vec![],
                 };
                 assert_eq!(misses(&sc).is_empty(), sc.hit, "{h:?} {:?}", sc.found);
@@ -770,5 +850,72 @@ mod tests {
             );
         }
         assert_eq!(load_sag_offset(&case.plants, &rec, Joint::HeadYaw), None);
+    }
+
+    #[test]
+    fn the_truth_replayed_on_the_model_robot_meets_the_encoder_floor_and_puts_unseen_servos_back() {
+        use crate::effects::{Delay, EffectSet};
+        // the data's robot: the knee 20 % softer with a 40 ms dead time, the hip pitch above it
+        // (not recorded) 40 % stiffer; knee and ankle recorded
+        let base = ModelFile::default_model().apply_to_world(&WorldConfig::embedded());
+        let (knee, hip) = (Joint::LKneePitch, Joint::LHipPitch);
+        let scaled = |w: &mut WorldConfig, j: Joint, k: f64| {
+            let mut g = base.gains_for(j).clone();
+            g.kp_nm_per_rad *= k;
+            g.kd_nms_per_rad *= k;
+            w.servo.joints.insert(j.name().to_string(), g);
+        };
+        let mut world = base.clone();
+        scaled(&mut world, knee, 0.8);
+        world.actuator.joints.insert(
+            knee.name().to_string(),
+            EffectSet {
+                delay: Some(Delay {
+                    enabled: true,
+                    delay_s: 0.04,
+                    sensor_s: 0.0,
+                }),
+                ..Default::default()
+            },
+        );
+        let mut unseen = world.clone();
+        scaled(&mut unseen, hip, 1.4);
+        let case = |w: &WorldConfig| Case {
+            world: w.clone(),
+            joints: vec![knee, Joint::LAnklePitch],
+            hidden: vec![],
+            trials: 2,
+            seconds: 3.0,
+            seed: 9,
+            excitation: Default::default(),
+        };
+        let ids: BTreeSet<u64> = [0, 1].into();
+        let on = |w: &WorldConfig, data: &WorldConfig| {
+            let rec = record(&case(data)).unwrap().as_written().unwrap();
+            truth_on_model_robot(w, &rec, knee, &ids).unwrap().unwrap()
+        };
+        // recorded where every servo the data do not show is at the model's gains: the readings
+        // are the true angle to the encoder's 0.1° step, 0.029° RMS; 0.045° leaves room for
+        // the CSV's rounding and the few samples of two trials
+        let floor = on(&world, &world);
+        assert!(floor > 0.015 && floor < 0.045, "{floor}°");
+        // the stiffer hip is not in the data, so it is put back at the model's gains: the same
+        // robot, the same replay to the bit
+        let data = record(&case(&world)).unwrap().as_written().unwrap();
+        assert_eq!(
+            truth_on_model_robot(&unseen, &data, knee, &ids).unwrap(),
+            Some(floor)
+        );
+        // a recorded servo is not put back: told a knee at 0.4 × the model's gains (half the
+        // data's), the replay is off its readings
+        let mut wrong = world.clone();
+        scaled(&mut wrong, knee, 0.4);
+        let off = on(&wrong, &world);
+        assert!(off > 2.0 * floor, "{off}° against {floor}°");
+        // a joint the data do not have gives no answer
+        assert_eq!(
+            truth_on_model_robot(&world, &data, hip, &ids).unwrap(),
+            None
+        );
     }
 }

@@ -16,6 +16,7 @@ use crate::motor::model::{Discretisation, MotorParams};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::{BTreeMap, BTreeSet};
+use std::fmt::Write as _;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// One joint's data split into training and held-out trials.
@@ -136,6 +137,34 @@ pub struct JointResult {
     /// Models: input, calibrated, final.
     #[serde(skip)]
     pub models: [JointModel; 3],
+    /// The joint replayed on the final robot (`GapOptions::delay_on_robot`).
+    pub on_robot_final: Option<RobotFinal>,
+}
+
+/// A joint with a dead time of its own, replayed on the final robot: the model's robot with the
+/// effects found, every other servo as the final multibody term matched it, and this joint's
+/// servo fitted through replays to its training readings (`replayfit::fit_on_robot`). A lag
+/// plus the multibody term cannot always carry a dead time the robot-wide one does not have
+/// (the term is the replayed leg's motion, and a joint that carries the leg below it moves that
+/// leg later than its lag alone says); the replayed robot has the dead time in its structure.
+#[derive(Clone, Debug, Serialize)]
+pub struct RobotFinal {
+    /// The joint's fitted stiffness and damping, multiples of the model's.
+    pub kp_scale: f64,
+    /// …
+    pub kd_scale: f64,
+    /// The replayed joint against its readings, deg.
+    pub robot: Rmse,
+    /// The joint's final chain model against the same readings (with the final term), deg.
+    pub chain: Rmse,
+    /// The robot follows the training readings closer than the chain model: its errors are the
+    /// joint's final ones (`JointResult::final_`), and the plot shows its replay.
+    pub used: bool,
+    /// Replays the fit took.
+    pub replays: usize,
+    /// The replayed angles (rad) of the first held-out trial, for the plot.
+    #[serde(skip)]
+    pub heldout_trace: Vec<f64>,
 }
 
 /// The whole analysis.
@@ -752,15 +781,9 @@ fn analyse_at(
                     // every recorded servo as the term's matching left it (the neighbours'
                     // gains move this joint too); this one's is fitted
                     let matched: &TermReport = a.as_ref().map_or(&rep, |(_, r, _)| r);
-                    for (name, m) in matched {
-                        let Some(jn) = Joint::from_name(name) else {
-                            continue;
-                        };
-                        let mut g = base_cfg.gains_for(jn).clone();
-                        g.kp_nm_per_rad *= m.kp_scale;
-                        g.kd_nms_per_rad *= m.kd_scale;
-                        cfg_a.servo.joints.insert(name.to_string(), g.clone());
-                        cfg_b.servo.joints.insert(name.to_string(), g);
+                    for (name, g) in matched_gains(&base_cfg, matched) {
+                        cfg_a.servo.joints.insert(name.clone(), g.clone());
+                        cfg_b.servo.joints.insert(name, g);
                     }
                     let start = matched
                         .get(j.name())
@@ -1004,6 +1027,9 @@ fn analyse_at(
             }
             data[i] = d2[i].clone();
         }
+        if opts.delay_on_robot {
+            on_final_robot(rec, model, &raw, &mut results, &rep2, pool, progress)?;
+        }
     }
     let mut a = assemble(model, &raw, data, results, robot_delay, &disc);
     if let Some(rep) = multibody.as_mut() {
@@ -1013,6 +1039,108 @@ fn analyse_at(
     }
     a.report.calibration.multibody = multibody;
     Ok(a)
+}
+
+/// Each recorded servo's gains as the term's lag matching scaled them from `base`'s.
+fn matched_gains(
+    base: &crate::config::WorldConfig,
+    term: &TermReport,
+) -> Vec<(String, crate::config::ServoGains)> {
+    term.iter()
+        .filter_map(|(name, m)| {
+            let mut g = base.gains_for(Joint::from_name(name)?).clone();
+            g.kp_nm_per_rad *= m.kp_scale;
+            g.kd_nms_per_rad *= m.kd_scale;
+            Some((name.clone(), g))
+        })
+        .collect()
+}
+
+/// Replays each joint with a dead time of its own on the final robot (see [`RobotFinal`]),
+/// and makes the replay's errors the joint's final ones where it follows the training readings
+/// closer than the chain model: the joint's final step then reports the replay's held-out
+/// error. The choice is made on the training trials alone.
+fn on_final_robot(
+    rec: &Recording,
+    model: &ModelFile,
+    raw: &[JointData],
+    results: &mut [JointResult],
+    term: &TermReport,
+    pool: &rayon::ThreadPool,
+    progress: Progress,
+) -> Result<()> {
+    let own: Vec<usize> = (0..results.len())
+        .filter(|&i| {
+            results[i]
+                .steps
+                .iter()
+                .any(|s| s.effect == Effect::Delay && !s.common)
+        })
+        .collect();
+    if own.is_empty() {
+        return Ok(());
+    }
+    let (with, _) = robot_with(model, results, false);
+    let emb = crate::config::WorldConfig::embedded();
+    let mut cfg = with.apply_to_world(&emb);
+    let base_cfg = model.apply_to_world(&emb);
+    // every recorded servo as the final term matched it (the neighbours move this joint too)
+    for (name, g) in matched_gains(&base_cfg, term) {
+        cfg.servo.joints.insert(name, g);
+    }
+    for &i in &own {
+        let j = results[i].joint;
+        progress(&format!(
+            "replaying {} (a dead time of its own) on the final robot, its servo fitted to the \
+             readings",
+            j.name()
+        ));
+        let start = term
+            .get(j.name())
+            .map_or((1.0, 1.0), |m| (m.kp_scale, m.kd_scale));
+        let test_ids: BTreeSet<u64> = raw[i].test.iter().map(|s| s.trial).collect();
+        let f = pool
+            .install(|| {
+                super::replayfit::fit_on_robot(
+                    &cfg, &base_cfg, rec, j, &test_ids, start, None, None,
+                )
+            })?
+            .expect("a fit without a stop flag ends");
+        let robot = Rmse {
+            rmse: rmse_deg(f.train.0, f.train.1),
+            heldout_rmse: rmse_deg(f.test.0, f.test.1),
+        };
+        let r = &mut results[i];
+        let chain = r.final_;
+        let used = robot.rmse < chain.rmse;
+        let mut heldout_trace = vec![];
+        if used {
+            let mut fitted = cfg.clone();
+            let mut g = base_cfg.gains_for(j).clone();
+            g.kp_nm_per_rad *= f.kp_scale;
+            g.kd_nms_per_rad *= f.kd_scale;
+            fitted.servo.joints.insert(j.name().to_string(), g);
+            if let Some(seg) = raw[i].test.first() {
+                heldout_trace = super::replayfit::replayed_angles(&fitted, rec, j, seg.trial)?;
+            }
+            r.final_ = robot;
+            if let Some(last) = r.steps.last_mut() {
+                // in the step's own sample count, so that findings pool it as before
+                let n = last.heldout_n as f64;
+                last.heldout_sse_after = robot.heldout_rmse.to_radians().powi(2) * n;
+            }
+        }
+        r.on_robot_final = Some(RobotFinal {
+            kp_scale: f.kp_scale,
+            kd_scale: f.kd_scale,
+            robot,
+            chain,
+            used,
+            replays: f.replays,
+            heldout_trace,
+        });
+    }
+    Ok(())
 }
 
 /// Whether `eff` is play that `m` places after the motor (for the report).
@@ -1623,6 +1751,7 @@ fn search_joint(
         candidates,
         second_look: if opts.multibody { second_look } else { None },
         models: [m_in.clone(), m_cal.clone(), current],
+        on_robot_final: None,
     }
 }
 
@@ -1892,6 +2021,20 @@ fn assemble(
             }
             )
         };
+        // a joint whose final errors are its replay on the final robot (`RobotFinal`)
+        let mut evidence = evidence;
+        if let Some(rf) = results[j0]
+            .on_robot_final
+            .as_ref()
+            .filter(|rf| rf.used && s0 + 1 == results[j0].steps.len())
+        {
+            let _ = write!(
+                evidence,
+                "; replayed on the final robot with its servo fitted to the readings (kp × {:.2}, \
+                 kd × {:.2}) it is {:.3}° off its held-out readings (its chain model {:.3}°)",
+                rf.kp_scale, rf.kd_scale, rf.robot.heldout_rmse, rf.chain.heldout_rmse
+            );
+        }
         findings.push(Finding {
             effect: g.effect.name().to_string(),
             joints: names,
@@ -1906,12 +2049,25 @@ fn assemble(
         let (mut a, mut na, mut b, mut nb) = (0.0, 0, 0.0, 0);
         for (i, d) in data.iter().enumerate() {
             let m = pick(i);
-            let (s, n) = sse(&m, disc, &d.train);
-            a += s;
-            na += n;
-            let (s, n) = sse(&m, disc, &d.test);
-            b += s;
-            nb += n;
+            // a joint whose final errors are its replay's on the final robot
+            let replayed = results[i]
+                .on_robot_final
+                .as_ref()
+                .filter(|rf| rf.used && m == results[i].models[2]);
+            let [(sa, n1), (sb, n2)] = match replayed {
+                Some(rf) => {
+                    let (n1, n2) = (sse(&m, disc, &d.train).1, sse(&m, disc, &d.test).1);
+                    [
+                        (rf.robot.rmse.to_radians().powi(2) * n1 as f64, n1),
+                        (rf.robot.heldout_rmse.to_radians().powi(2) * n2 as f64, n2),
+                    ]
+                }
+                None => [sse(&m, disc, &d.train), sse(&m, disc, &d.test)],
+            };
+            a += sa;
+            na += n1;
+            b += sb;
+            nb += n2;
         }
         Rmse {
             rmse: rmse_deg(a, na),
@@ -2153,6 +2309,7 @@ mod tests {
             candidates: vec![],
             second_look: None,
             models: [calibrated.clone(), calibrated.clone(), last],
+            on_robot_final: None,
         }
     }
 

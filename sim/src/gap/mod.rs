@@ -147,6 +147,11 @@ pub struct GapOptions {
     /// model's robot with the candidate switched on, and the candidate is judged again by every
     /// test (`gap::joints`). The term of a robot without the effect can hide part of it.
     pub second_look_ratio: f64,
+    /// A joint found with a dead time of its own is also replayed on the final robot (the
+    /// model's robot with the effects found, its servo fitted to the training readings through
+    /// replays, `gap::replayfit`); when that follows the training readings closer than the
+    /// joint's chain model does, the replay's errors are the joint's final ones.
+    pub delay_on_robot: bool,
 }
 
 impl Default for GapOptions {
@@ -162,6 +167,7 @@ impl Default for GapOptions {
             floor: 0.1,
             multibody: true,
             second_look_ratio: 0.9,
+            delay_on_robot: true,
         }
     }
 }

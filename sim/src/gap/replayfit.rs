@@ -139,6 +139,32 @@ fn sse_of(
     Ok(Some((tr, te)))
 }
 
+/// `joint`'s simulated angle (rad), tick by tick, when trial `id` of `rec` is replayed on
+/// `robot` (empty when the trial is not in `rec` or does not move the joint).
+pub fn replayed_angles(
+    robot: &WorldConfig,
+    rec: &Recording,
+    joint: Joint,
+    id: u64,
+) -> Result<Vec<f64>> {
+    let Some(t) = rec
+        .trials
+        .iter()
+        .find(|t| t.id == id && t.joints.contains_key(&joint))
+    else {
+        return Ok(vec![]);
+    };
+    let mut world = World::new(robot)?;
+    let mut out = Vec::with_capacity(t.time.len());
+    replay_trial(&mut world, t, |truth: &SynthTrueAngles| {
+        if let Some(q) = truth.get(&joint).and_then(|v| v.last()) {
+            out.push(*q);
+        }
+        true
+    })?;
+    Ok(out)
+}
+
 /// Fits `joint`'s servo gains on `robot` (and, with `candidate`, the parameter of that effect,
 /// which `robot` must have switched on for the joint) to the readings of the training trials of
 /// `rec` (those not in `test_ids`), starting from `start` gains (multiples of `base`'s) and the
