@@ -486,21 +486,22 @@ pub fn inspect_case_with_progress(
     opts: &GapOptions,
     progress: Progress,
 ) -> Result<(Recording, Analysis, CaseScore)> {
-    // the independent generator's plants, for the scorer (not the workflow): its load term
-    let (rec, hidden, plants) = match source {
+    // for the scorer (not the workflow): the simulator's robot that recorded the data, or the
+    // independent generator's plants (its load term)
+    let (rec, hidden, world, plants) = match source {
         Source::Simulator => {
             let c = Case {
                 excitation,
                 ..case(base, index, effect_free, seed)
             };
-            (record(&c)?, c.hidden, None)
+            (record(&c)?, c.hidden, Some(c.world), None)
         }
         Source::Independent => {
             let c = IndependentCase {
                 excitation,
                 ..independent_case_at(index, effect_free, seed)
             };
-            (record_independent(&c), c.hidden, Some(c.plants))
+            (record_independent(&c), c.hidden, None, Some(c.plants))
         }
     };
     // the workflow gets only what the CSV says
@@ -512,8 +513,8 @@ pub fn inspect_case_with_progress(
         sc.look_alikes
             .extend(load_sag_offsets(&hidden, &a, &plants, &rec));
     }
-    if let (Source::Simulator, false) = (source, hidden.is_empty() || sc.shrink >= 3.0) {
-        let world = case(base, index, effect_free, seed).world;
+    // (`!(x >= 3)`: a shrink that is not a number is short too)
+    if let Some(world) = world.filter(|_| !hidden.is_empty() && !(sc.shrink >= 3.0)) {
         sc.truth_shrink = truth_shrink(&world, &rec, &hidden, &a)?;
     }
     Ok((rec, a, sc))
@@ -524,8 +525,8 @@ pub fn inspect_case_with_progress(
 /// model's held-out error: what knowing every hidden parameter and every recorded servo exactly
 /// would reach on the model's robot, a reference for the benchmark's shrink that the data set
 /// itself sets (not a strict bound: a joint model fitted to the readings may absorb some of
-/// what the unseen servos do). The scorer uses the truth; the workflow never sees it. None when no hidden joint is in the
-/// analysis.
+/// what the unseen servos do). The scorer uses the truth; the workflow never sees it. None when
+/// no hidden joint is in the analysis.
 pub fn truth_shrink(
     world: &WorldConfig,
     rec: &Recording,

@@ -2054,16 +2054,12 @@ fn assemble(
                 .on_robot_final
                 .as_ref()
                 .filter(|rf| rf.used && m == results[i].models[2]);
-            let [(sa, n1), (sb, n2)] = match replayed {
-                Some(rf) => {
-                    let (n1, n2) = (sse(&m, disc, &d.train).1, sse(&m, disc, &d.test).1);
-                    [
-                        (rf.robot.rmse.to_radians().powi(2) * n1 as f64, n1),
-                        (rf.robot.heldout_rmse.to_radians().powi(2) * n2 as f64, n2),
-                    ]
-                }
-                None => [sse(&m, disc, &d.train), sse(&m, disc, &d.test)],
-            };
+            let ((mut sa, n1), (mut sb, n2)) = (sse(&m, disc, &d.train), sse(&m, disc, &d.test));
+            if let Some(rf) = replayed {
+                // the replay's RMSE over the chain model's sample counts
+                sa = rf.robot.rmse.to_radians().powi(2) * n1 as f64;
+                sb = rf.robot.heldout_rmse.to_radians().powi(2) * n2 as f64;
+            }
             a += sa;
             na += n1;
             b += sb;
