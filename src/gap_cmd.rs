@@ -363,9 +363,9 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
             let _ = writeln!(
                 md,
                 "\n{} has a dead time of its own, so it was also replayed on the final robot \
-                 (the model's robot with the effects found, its servo fitted to the training \
-                 readings through {} replays: kp × {:.2}, kd × {:.2}): {:.3}° training, {:.3}° \
-                 held out, against its chain model's {:.3}° and {:.3}°. {}",
+                 (the model's robot with the effects found, every recorded servo fitted to its \
+                 own training readings through {} replays; this joint's kp × {:.2}, kd × {:.2}): \
+                 {:.3}° training, {:.3}° held out, against its chain model's {:.3}° and {:.3}°. {}",
                 j.joint.name(),
                 rf.replays,
                 rf.kp_scale,

@@ -466,7 +466,7 @@ fn an_extra_dead_time_that_gains_enough_only_where_its_joint_moves_is_named_on_i
 }
 
 #[test]
-fn a_dead_time_found_with_the_search_term_is_refitted_on_the_final_term_and_judged_on_the_final_robot(
+fn a_dead_time_found_with_the_search_term_is_refitted_on_the_final_term_and_judged_on_the_final_robot_to_a_3x_shrink(
 ) {
     // the simulator's set 12 of seed 3 (fits seeded 3, as `gap --benchmark-case 12 --seed 3`):
     // a hip roll's dead time 10 ms beyond the robot's. The search finds it with the term of the
@@ -475,10 +475,13 @@ fn a_dead_time_found_with_the_search_term_is_refitted_on_the_final_term_and_judg
     // held out). The final refit fits the dead time again on that term, so the finding must cut
     // the joint's held-out error there with a dead time of its own (within the 20 % of
     // the hidden one), and the evidence must give the search's value. A joint with a dead time
-    // of its own is then replayed on the final robot with its servo fitted to the training
-    // readings: the replay follows them closer than the chain model (a lag plus the term), so
-    // its errors must be the joint's final ones, in the finding, the stages and the evidence,
-    // and it must follow the held-out readings closer too (0.034° against 0.072° in session 38).
+    // of its own is then replayed on the final robot with every recorded servo fitted to its
+    // own training readings: the replay follows them closer than the chain model (a lag plus
+    // the term), so its errors must be the joint's final ones, in the finding, the stages and
+    // the evidence, and it must follow the held-out readings closer too (0.029° against 0.072°
+    // in session 39). The 3× must then hold on the set: with the neighbours fitted too
+    // the replay comes to the truth's own reference (3.17×; 3.19× in session 39, 2.76× with
+    // only this servo fitted).
     use nao_kick_sim::gap::fit::Effect;
     let opts = GapOptions {
         seed: 3,
@@ -555,6 +558,7 @@ fn a_dead_time_found_with_the_search_term_is_refitted_on_the_final_term_and_judg
         .filter(|r| r.joint != h.joint)
         .all(|r| r.on_robot_final.is_none()));
     assert_eq!(a.report.final_, a.stages.last().unwrap().1);
+    assert!(sc.shrink >= 3.0, "gap shrink {:.2}×", sc.shrink);
 }
 
 #[test]

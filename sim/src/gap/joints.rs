@@ -142,8 +142,9 @@ pub struct JointResult {
 }
 
 /// A joint with a dead time of its own, replayed on the final robot: the model's robot with the
-/// effects found, every other servo as the final multibody term matched it, and this joint's
-/// servo fitted through replays to its training readings (`replayfit::fit_on_robot`). A lag
+/// effects found and every recorded servo fitted through replays to its own training readings,
+/// all together (`replayfit::fit_servos_on_robot`; the neighbours move this joint too, and their
+/// lag matching is only a first step). A lag
 /// plus the multibody term cannot always carry a dead time the robot-wide one does not have
 /// (the term is the replayed leg's motion, and a joint that carries the leg below it moves that
 /// leg later than its lag alone says); the replayed robot has the dead time in its structure.
@@ -1056,6 +1057,9 @@ fn matched_gains(
         .collect()
 }
 
+/// Most replays of the joint fit of every recorded servo on the final robot.
+const SERVOS_MAX_REPLAYS: usize = 32;
+
 /// Replays each joint with a dead time of its own on the final robot (see [`RobotFinal`]),
 /// and makes the replay's errors the joint's final ones where it follows the training readings
 /// closer than the chain model: the joint's final step then reports the replay's held-out
@@ -1082,30 +1086,62 @@ fn on_final_robot(
     }
     let (with, _) = robot_with(model, results, false);
     let emb = crate::config::WorldConfig::embedded();
-    let mut cfg = with.apply_to_world(&emb);
+    let cfg = with.apply_to_world(&emb);
     let base_cfg = model.apply_to_world(&emb);
-    // every recorded servo as the final term matched it (the neighbours move this joint too)
-    for (name, g) in matched_gains(&base_cfg, term) {
-        cfg.servo.joints.insert(name, g);
+    // every recorded servo fitted, from the gains the final term matched to its lag
+    let joints: Vec<Joint> = results.iter().map(|r| r.joint).collect();
+    let start: BTreeMap<Joint, (f64, f64)> = joints
+        .iter()
+        .map(|j| {
+            let s = term
+                .get(j.name())
+                .map_or((1.0, 1.0), |m| (m.kp_scale, m.kd_scale));
+            (*j, s)
+        })
+        .collect();
+    let test_ids: BTreeSet<u64> = raw
+        .iter()
+        .flat_map(|d| d.test.iter().map(|s| s.trial))
+        .collect();
+    progress(&format!(
+        "replaying {} (a dead time of its own) on the final robot, every recorded servo fitted \
+         to its readings",
+        own.iter()
+            .map(|&i| results[i].joint.name())
+            .collect::<Vec<_>>()
+            .join(", ")
+    ));
+    let all = pool.install(|| {
+        super::replayfit::fit_servos_on_robot(
+            &cfg,
+            &base_cfg,
+            rec,
+            &joints,
+            &test_ids,
+            &start,
+            SERVOS_MAX_REPLAYS,
+        )
+    })?;
+    // the robot with every recorded servo as fitted
+    let mut fitted = cfg.clone();
+    for (j, (kp, kd)) in &all.scales {
+        let mut g = base_cfg.gains_for(*j).clone();
+        g.kp_nm_per_rad *= kp;
+        g.kd_nms_per_rad *= kd;
+        fitted.servo.joints.insert(j.name().to_string(), g);
     }
     for &i in &own {
         let j = results[i].joint;
-        progress(&format!(
-            "replaying {} (a dead time of its own) on the final robot, its servo fitted to the \
-             readings",
-            j.name()
-        ));
-        let start = term
-            .get(j.name())
-            .map_or((1.0, 1.0), |m| (m.kp_scale, m.kd_scale));
-        let test_ids: BTreeSet<u64> = raw[i].test.iter().map(|s| s.trial).collect();
-        let f = pool
-            .install(|| {
-                super::replayfit::fit_on_robot(
-                    &cfg, &base_cfg, rec, j, &test_ids, start, None, None,
-                )
-            })?
-            .expect("a fit without a stop flag ends");
+        let (kp_scale, kd_scale) = all.scales[&j];
+        let (train, test) = all.sse[&j];
+        let f = super::replayfit::RobotFit {
+            kp_scale,
+            kd_scale,
+            param: None,
+            train,
+            test,
+            replays: all.replays,
+        };
         let robot = Rmse {
             rmse: rmse_deg(f.train.0, f.train.1),
             heldout_rmse: rmse_deg(f.test.0, f.test.1),
@@ -1115,11 +1151,6 @@ fn on_final_robot(
         let used = robot.rmse < chain.rmse;
         let mut heldout_trace = vec![];
         if used {
-            let mut fitted = cfg.clone();
-            let mut g = base_cfg.gains_for(j).clone();
-            g.kp_nm_per_rad *= f.kp_scale;
-            g.kd_nms_per_rad *= f.kd_scale;
-            fitted.servo.joints.insert(j.name().to_string(), g);
             if let Some(seg) = raw[i].test.first() {
                 heldout_trace = super::replayfit::replayed_angles(&fitted, rec, j, seg.trial)?;
             }
@@ -2030,8 +2061,9 @@ fn assemble(
         {
             let _ = write!(
                 evidence,
-                "; replayed on the final robot with its servo fitted to the readings (kp × {:.2}, \
-                 kd × {:.2}) it is {:.3}° off its held-out readings (its chain model {:.3}°)",
+                "; replayed on the final robot with every recorded servo fitted to its readings \
+                 (this one kp × {:.2}, kd × {:.2}) it is {:.3}° off its held-out readings (its \
+                 chain model {:.3}°)",
                 rf.kp_scale, rf.kd_scale, rf.robot.heldout_rmse, rf.chain.heldout_rmse
             );
         }

@@ -14,6 +14,12 @@
 //!
 //! Only effects with one parameter are judged this way (play, dry friction, an offset, a gain);
 //! the others keep the chain-model judgement.
+//!
+//! A joint found with a dead time of its own is replayed once more on the final robot
+//! (`gap::joints`), with every recorded servo fitted to its own readings at once
+//! ([`fit_servos_on_robot`], Gauss–Newton through replays): a joint's readings carry its
+//! neighbours' gains as well as its own, and the multibody term's lag matching leaves those
+//! 10–30 % off.
 
 use super::fit::Effect;
 use super::multibody::replay_trial;
@@ -24,6 +30,7 @@ use crate::error::Result;
 use crate::joints::Joint;
 use crate::motor::data::Recording;
 use crate::world::World;
+use rayon::prelude::*;
 use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -93,6 +100,18 @@ pub struct RobotFit {
     pub test: (f64, usize),
     /// Replays it took.
     pub replays: usize,
+}
+
+/// The trials of `rec` not in `test_ids`.
+fn training(rec: &Recording, test_ids: &BTreeSet<u64>) -> Recording {
+    Recording {
+        trials: rec
+            .trials
+            .iter()
+            .filter(|t| !test_ids.contains(&t.id))
+            .cloned()
+            .collect(),
+    }
 }
 
 /// A sum of squared errors (rad²) and the samples in it.
@@ -182,14 +201,7 @@ pub fn fit_on_robot(
     candidate: Option<(Effect, f64)>,
     stop: Option<&AtomicBool>,
 ) -> Result<Option<RobotFit>> {
-    let train_rec = Recording {
-        trials: rec
-            .trials
-            .iter()
-            .filter(|t| !test_ids.contains(&t.id))
-            .cloned()
-            .collect(),
-    };
+    let train_rec = training(rec, test_ids);
     let g0 = base.gains_for(joint).clone();
     let name = joint.name().to_string();
     // x = (u, v[, the parameter as a multiple of its start value]) with ln kp = u + v and
@@ -267,6 +279,231 @@ pub fn fit_on_robot(
     }))
 }
 
+/// What a fit of several servos at once on the robot found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ServosFit {
+    /// Per joint fitted: its stiffness and damping as multiples of the model's.
+    pub scales: std::collections::BTreeMap<Joint, (f64, f64)>,
+    /// Per joint fitted: SSE of its simulated angle against its readings, training trials and
+    /// held-out trials (rad², samples), on the robot with every fitted servo.
+    pub sse: std::collections::BTreeMap<Joint, (Sse, Sse)>,
+    /// Replays it took.
+    pub replays: usize,
+}
+
+/// Per joint of `joints`, from one replay of each trial of `rec` on `cfg`: its simulated angle
+/// less its reading (rad) at each tick of the trials in `train`, in order, and the SSE (rad²,
+/// samples) over the other trials.
+fn residuals_each(
+    cfg: &WorldConfig,
+    rec: &Recording,
+    joints: &[Joint],
+    train: impl Fn(u64) -> bool,
+) -> Result<(Vec<Vec<f64>>, Vec<Sse>)> {
+    let mut world = World::new(cfg)?;
+    let mut res = vec![vec![]; joints.len()];
+    let mut rest = vec![(0.0, 0usize); joints.len()];
+    for t in &rec.trials {
+        let in_train = train(t.id);
+        let mut k = 0;
+        replay_trial(&mut world, t, |truth: &SynthTrueAngles| {
+            for ((o, acc), j) in res.iter_mut().zip(rest.iter_mut()).zip(joints) {
+                let q = truth.get(j).and_then(|v| v.last());
+                let m = t.joints.get(j).and_then(|s| s.measured.get(k));
+                if let (Some(q), Some(m)) = (q, m) {
+                    if in_train {
+                        o.push(q - m);
+                    } else {
+                        acc.0 += (q - m) * (q - m);
+                        acc.1 += 1;
+                    }
+                }
+            }
+            k += 1;
+            true
+        })?;
+    }
+    Ok((res, rest))
+}
+
+fn sum_sq(r: &[f64]) -> f64 {
+    r.iter().map(|e| e * e).sum()
+}
+
+/// Relative step of the finite differences in ln kp and ln kd.
+const FD_STEP: f64 = 0.05;
+/// Relative damping of the Gauss–Newton steps of [`fit_servos_on_robot`].
+const DAMPING: f64 = 1e-3;
+/// Largest change of ln kp or ln kd in one step of [`fit_servos_on_robot`].
+const MAX_LOG_STEP: f64 = 0.3;
+
+/// Fits the servo gains of every joint in `joints` on `robot` together, each joint's to its
+/// own training readings (the trials of `rec` not in `test_ids`), from `start` (multiples of
+/// `base`'s gains per joint; 1 where not given), by Gauss–Newton in ln kp and ln kd.
+///
+/// One replay moves every joint, so the finite differences move every joint at once: per
+/// coordinate one replay with each joint's gain raised by [`FD_STEP`] and one with the gains of
+/// every other joint in chain order lowered instead (the four replays in parallel on the
+/// caller's rayon pool). Their half sum or half difference gives each joint a column of its own
+/// gain's effect on it, free of its neighbours' on either side in the chain (those two apart
+/// remain, and are small). Each joint then takes its own Gauss–Newton step (at most
+/// [`MAX_LOG_STEP`] per coordinate), and the combined point, where the joints' moves meet, is
+/// kept when its replay lowers the joints' summed training error; otherwise the steps are
+/// halved, twice at most. Stops when a step gains less than 0.1 %, when no halved step helps, or
+/// before `max_replays` would be passed (the final replay, which also scores the held-out
+/// trials, included).
+pub fn fit_servos_on_robot(
+    robot: &WorldConfig,
+    base: &WorldConfig,
+    rec: &Recording,
+    joints: &[Joint],
+    test_ids: &BTreeSet<u64>,
+    start: &std::collections::BTreeMap<Joint, (f64, f64)>,
+    max_replays: usize,
+) -> Result<ServosFit> {
+    let train_rec = training(rec, test_ids);
+    // in chain order (the enum's), for the alternating differences
+    let mut joints = joints.to_vec();
+    joints.sort();
+    joints.dedup();
+    let joints = &joints[..];
+    let n = joints.len();
+    // x[i] = (ln kp, ln kd) as multiples of the model's
+    let mut x: Vec<[f64; 2]> = joints
+        .iter()
+        .map(|j| {
+            let (kp, kd) = start.get(j).copied().unwrap_or((1.0, 1.0));
+            [kp.ln(), kd.ln()]
+        })
+        .collect();
+    let cfg_at = |x: &[[f64; 2]]| -> WorldConfig {
+        let mut c = robot.clone();
+        for (j, xj) in joints.iter().zip(x) {
+            let mut g = base.gains_for(*j).clone();
+            g.kp_nm_per_rad *= xj[0].exp();
+            g.kd_nms_per_rad *= xj[1].exp();
+            c.servo.joints.insert(j.name().to_string(), g);
+        }
+        c
+    };
+    let res = |x: &[[f64; 2]]| Ok(residuals_each(&cfg_at(x), &train_rec, joints, |_| true)?.0);
+    let mut r = res(&x)?;
+    let mut replays = 1;
+    'outer: while replays + 5 < max_replays {
+        // per coordinate two replays: every joint's gain raised, and the even joints' raised
+        // with the odd ones' lowered. Their half sum (even joints) or half difference (odd
+        // joints) holds a joint's own column without its neighbours' on either side in the
+        // chain (`joints` is in chain order), which would otherwise pass for its own
+        let shifted = |k: usize, alternate: bool| -> Vec<[f64; 2]> {
+            x.iter()
+                .enumerate()
+                .map(|(i, xj)| {
+                    let mut y = *xj;
+                    y[k] += if alternate && i % 2 == 1 {
+                        -FD_STEP
+                    } else {
+                        FD_STEP
+                    };
+                    y
+                })
+                .collect()
+        };
+        let points = [
+            shifted(0, false),
+            shifted(0, true),
+            shifted(1, false),
+            shifted(1, true),
+        ];
+        let rs: Vec<Vec<Vec<f64>>> = points.par_iter().map(|p| res(p)).collect::<Result<_>>()?;
+        replays += 4;
+        // per joint the normal equations of its two columns
+        let mut a = vec![[[0.0f64; 2]; 2]; n];
+        let mut g = vec![[0.0f64; 2]; n];
+        for i in 0..n {
+            for (t, e0) in r[i].iter().enumerate() {
+                let col = |k: usize| {
+                    let (all, alt) = (rs[2 * k][i][t], rs[2 * k + 1][i][t]);
+                    if i % 2 == 0 {
+                        (0.5 * (all + alt) - e0) / FD_STEP
+                    } else {
+                        0.5 * (all - alt) / FD_STEP
+                    }
+                };
+                let col = [col(0), col(1)];
+                for p in 0..2 {
+                    g[i][p] += col[p] * e0;
+                    for q in 0..2 {
+                        a[i][p][q] += col[p] * col[q];
+                    }
+                }
+            }
+        }
+        let now: f64 = r.iter().map(|ri| sum_sq(ri)).sum();
+        // the Gauss–Newton step per joint (lightly damped against a flat direction), halved
+        // while the combined point does not lower the summed error
+        let step: Vec<[f64; 2]> = (0..n)
+            .map(|i| {
+                let m = [
+                    [a[i][0][0] * (1.0 + DAMPING), a[i][0][1]],
+                    [a[i][1][0], a[i][1][1] * (1.0 + DAMPING)],
+                ];
+                let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
+                if !(det.is_finite() && det > 0.0) {
+                    return [0.0, 0.0];
+                }
+                let d0 = -(m[1][1] * g[i][0] - m[0][1] * g[i][1]) / det;
+                let d1 = -(m[0][0] * g[i][1] - m[1][0] * g[i][0]) / det;
+                [
+                    d0.clamp(-MAX_LOG_STEP, MAX_LOG_STEP),
+                    d1.clamp(-MAX_LOG_STEP, MAX_LOG_STEP),
+                ]
+            })
+            .collect();
+        let mut scale = 1.0;
+        loop {
+            if replays + 2 > max_replays {
+                break 'outer;
+            }
+            let next: Vec<[f64; 2]> = x
+                .iter()
+                .zip(&step)
+                .map(|(xi, si)| [xi[0] + scale * si[0], xi[1] + scale * si[1]])
+                .collect();
+            let rn = res(&next)?;
+            replays += 1;
+            let at: f64 = rn.iter().map(|ri| sum_sq(ri)).sum();
+            if at < now {
+                x = next;
+                r = rn;
+                if at > now * (1.0 - 1e-3) {
+                    break 'outer;
+                }
+                break;
+            }
+            scale *= 0.5;
+            if scale < 0.2 {
+                break 'outer;
+            }
+        }
+    }
+    let (train, test) = residuals_each(&cfg_at(&x), rec, joints, |id| !test_ids.contains(&id))?;
+    let sse = train
+        .iter()
+        .map(|r| (sum_sq(r), r.len()))
+        .zip(test)
+        .collect::<Vec<_>>();
+    replays += 1;
+    Ok(ServosFit {
+        scales: joints
+            .iter()
+            .zip(&x)
+            .map(|(j, xj)| (*j, (xj[0].exp(), xj[1].exp())))
+            .collect(),
+        sse: joints.iter().copied().zip(sse).collect(),
+        replays,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -304,6 +541,62 @@ mod tests {
         let held_out = (f.test.0 / f.test.1 as f64).sqrt().to_degrees();
         assert!(held_out < 0.05, "held-out {held_out}°");
         assert!(f.replays <= MAX_REPLAYS + 1);
+    }
+
+    #[test]
+    fn servos_fitted_together_recover_each_joints_gains_beside_neighbours_that_move_it() {
+        use crate::gap::synth::{record, Case};
+        // a hip pitch, the knee below it and the ankle pitch below that, recorded with gains of
+        // their own; all three start from the model's gains. The hip swings the knee and the
+        // knee the ankle, so each one's readings carry its neighbours' gains too
+        let base = WorldConfig::embedded();
+        let truth = [
+            (Joint::LHipPitch, 0.75, 1.15),
+            (Joint::LKneePitch, 1.2, 0.85),
+            (Joint::LAnklePitch, 0.85, 1.2),
+        ];
+        let mut world = base.clone();
+        for (j, kp, kd) in truth {
+            let mut g = base.gains_for(j).clone();
+            g.kp_nm_per_rad *= kp;
+            g.kd_nms_per_rad *= kd;
+            world.servo.joints.insert(j.name().to_string(), g);
+        }
+        let joints: Vec<Joint> = truth.iter().map(|t| t.0).collect();
+        let case = Case {
+            world,
+            joints: joints.clone(),
+            hidden: vec![],
+            trials: 3,
+            seconds: 1.5,
+            seed: 12,
+            excitation: Default::default(),
+        };
+        let rec = record(&case).unwrap().as_written().unwrap();
+        let test: BTreeSet<u64> = [2].into();
+        let f = fit_servos_on_robot(&base, &base, &rec, &joints, &test, &Default::default(), 32)
+            .unwrap();
+        // the readings are the true angles to the encoder's 0.1° step; a gain that leaves a
+        // joint's angle within that step is as good as the truth to the fit, so 10 % on each
+        // (the knee's kd, which the short steps barely test, is the loosest)
+        for (j, kp, kd) in truth {
+            let (fkp, fkd) = f.scales[&j];
+            assert!(
+                (fkp / kp - 1.0).abs() < 0.1,
+                "{}: kp × {fkp} (true {kp})",
+                j.name()
+            );
+            assert!(
+                (fkd / kd - 1.0).abs() < 0.1,
+                "{}: kd × {fkd} (true {kd})",
+                j.name()
+            );
+            let (train, held) = f.sse[&j];
+            assert!(train.1 > 0 && held.1 > 0);
+            let held_out = (held.0 / held.1 as f64).sqrt().to_degrees();
+            assert!(held_out < 0.05, "{}: held-out {held_out}°", j.name());
+        }
+        assert!(f.replays <= 32, "{} replays", f.replays);
     }
 
     #[test]
