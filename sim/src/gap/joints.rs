@@ -1122,29 +1122,13 @@ fn on_final_robot(
             SERVOS_MAX_REPLAYS,
         )
     })?;
-    // the robot with every recorded servo as fitted
-    let mut fitted = cfg.clone();
-    for (j, (kp, kd)) in &all.scales {
-        let mut g = base_cfg.gains_for(*j).clone();
-        g.kp_nm_per_rad *= kp;
-        g.kd_nms_per_rad *= kd;
-        fitted.servo.joints.insert(j.name().to_string(), g);
-    }
     for &i in &own {
         let j = results[i].joint;
         let (kp_scale, kd_scale) = all.scales[&j];
         let (train, test) = all.sse[&j];
-        let f = super::replayfit::RobotFit {
-            kp_scale,
-            kd_scale,
-            param: None,
-            train,
-            test,
-            replays: all.replays,
-        };
         let robot = Rmse {
-            rmse: rmse_deg(f.train.0, f.train.1),
-            heldout_rmse: rmse_deg(f.test.0, f.test.1),
+            rmse: rmse_deg(train.0, train.1),
+            heldout_rmse: rmse_deg(test.0, test.1),
         };
         let r = &mut results[i];
         let chain = r.final_;
@@ -1152,7 +1136,7 @@ fn on_final_robot(
         let mut heldout_trace = vec![];
         if used {
             if let Some(seg) = raw[i].test.first() {
-                heldout_trace = super::replayfit::replayed_angles(&fitted, rec, j, seg.trial)?;
+                heldout_trace = super::replayfit::replayed_angles(&all.robot, rec, j, seg.trial)?;
             }
             r.final_ = robot;
             if let Some(last) = r.steps.last_mut() {
@@ -1162,12 +1146,12 @@ fn on_final_robot(
             }
         }
         r.on_robot_final = Some(RobotFinal {
-            kp_scale: f.kp_scale,
-            kd_scale: f.kd_scale,
+            kp_scale,
+            kd_scale,
             robot,
             chain,
             used,
-            replays: f.replays,
+            replays: all.replays,
             heldout_trace,
         });
     }

@@ -102,13 +102,13 @@ pub struct RobotFit {
     pub replays: usize,
 }
 
-/// The trials of `rec` not in `test_ids`.
-fn training(rec: &Recording, test_ids: &BTreeSet<u64>) -> Recording {
+/// The trials of `rec` in `test_ids` (`held_out`) or not in them.
+fn trials_of(rec: &Recording, test_ids: &BTreeSet<u64>, held_out: bool) -> Recording {
     Recording {
         trials: rec
             .trials
             .iter()
-            .filter(|t| !test_ids.contains(&t.id))
+            .filter(|t| test_ids.contains(&t.id) == held_out)
             .cloned()
             .collect(),
     }
@@ -201,7 +201,7 @@ pub fn fit_on_robot(
     candidate: Option<(Effect, f64)>,
     stop: Option<&AtomicBool>,
 ) -> Result<Option<RobotFit>> {
-    let train_rec = training(rec, test_ids);
+    let train_rec = trials_of(rec, test_ids, false);
     let g0 = base.gains_for(joint).clone();
     let name = joint.name().to_string();
     // x = (u, v[, the parameter as a multiple of its start value]) with ln kp = u + v and
@@ -280,10 +280,12 @@ pub fn fit_on_robot(
 }
 
 /// What a fit of several servos at once on the robot found.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct ServosFit {
     /// Per joint fitted: its stiffness and damping as multiples of the model's.
     pub scales: std::collections::BTreeMap<Joint, (f64, f64)>,
+    /// The robot with every fitted servo.
+    pub robot: WorldConfig,
     /// Per joint fitted: SSE of its simulated angle against its readings, training trials and
     /// held-out trials (rad², samples), on the robot with every fitted servo.
     pub sse: std::collections::BTreeMap<Joint, (Sse, Sse)>,
@@ -292,38 +294,25 @@ pub struct ServosFit {
 }
 
 /// Per joint of `joints`, from one replay of each trial of `rec` on `cfg`: its simulated angle
-/// less its reading (rad) at each tick of the trials in `train`, in order, and the SSE (rad²,
-/// samples) over the other trials.
-fn residuals_each(
-    cfg: &WorldConfig,
-    rec: &Recording,
-    joints: &[Joint],
-    train: impl Fn(u64) -> bool,
-) -> Result<(Vec<Vec<f64>>, Vec<Sse>)> {
+/// less its reading (rad) at each tick, trial after trial.
+fn residuals_each(cfg: &WorldConfig, rec: &Recording, joints: &[Joint]) -> Result<Vec<Vec<f64>>> {
     let mut world = World::new(cfg)?;
     let mut res = vec![vec![]; joints.len()];
-    let mut rest = vec![(0.0, 0usize); joints.len()];
     for t in &rec.trials {
-        let in_train = train(t.id);
         let mut k = 0;
         replay_trial(&mut world, t, |truth: &SynthTrueAngles| {
-            for ((o, acc), j) in res.iter_mut().zip(rest.iter_mut()).zip(joints) {
+            for (o, j) in res.iter_mut().zip(joints) {
                 let q = truth.get(j).and_then(|v| v.last());
                 let m = t.joints.get(j).and_then(|s| s.measured.get(k));
                 if let (Some(q), Some(m)) = (q, m) {
-                    if in_train {
-                        o.push(q - m);
-                    } else {
-                        acc.0 += (q - m) * (q - m);
-                        acc.1 += 1;
-                    }
+                    o.push(q - m);
                 }
             }
             k += 1;
             true
         })?;
     }
-    Ok((res, rest))
+    Ok(res)
 }
 
 fn sum_sq(r: &[f64]) -> f64 {
@@ -361,7 +350,7 @@ pub fn fit_servos_on_robot(
     start: &std::collections::BTreeMap<Joint, (f64, f64)>,
     max_replays: usize,
 ) -> Result<ServosFit> {
-    let train_rec = training(rec, test_ids);
+    let train_rec = trials_of(rec, test_ids, false);
     // in chain order (the enum's), for the alternating differences
     let mut joints = joints.to_vec();
     joints.sort();
@@ -386,7 +375,7 @@ pub fn fit_servos_on_robot(
         }
         c
     };
-    let res = |x: &[[f64; 2]]| Ok(residuals_each(&cfg_at(x), &train_rec, joints, |_| true)?.0);
+    let res = |x: &[[f64; 2]]| residuals_each(&cfg_at(x), &train_rec, joints);
     let mut r = res(&x)?;
     let mut replays = 1;
     'outer: while replays + 5 < max_replays {
@@ -486,14 +475,17 @@ pub fn fit_servos_on_robot(
             }
         }
     }
-    let (train, test) = residuals_each(&cfg_at(&x), rec, joints, |id| !test_ids.contains(&id))?;
-    let sse = train
+    // the training residuals are those of the last point kept; the held-out trials are replayed
+    let fitted = cfg_at(&x);
+    let held = residuals_each(&fitted, &trials_of(rec, test_ids, true), joints)?;
+    let sse = r
         .iter()
-        .map(|r| (sum_sq(r), r.len()))
-        .zip(test)
+        .zip(&held)
+        .map(|(tr, te)| ((sum_sq(tr), tr.len()), (sum_sq(te), te.len())))
         .collect::<Vec<_>>();
     replays += 1;
     Ok(ServosFit {
+        robot: fitted,
         scales: joints
             .iter()
             .zip(&x)
