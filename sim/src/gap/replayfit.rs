@@ -339,8 +339,8 @@ const MAX_LOG_STEP: f64 = 0.3;
 /// [`MAX_LOG_STEP`] per coordinate), and the combined point, where the joints' moves meet, is
 /// kept when its replay lowers the joints' summed training error; otherwise the steps are
 /// halved, twice at most. Stops when a step gains less than 0.1 %, when no halved step helps, or
-/// before `max_replays` would be passed (the final replay, which also scores the held-out
-/// trials, included).
+/// before `max_replays` would be passed (the final replay, of the held-out trials alone,
+/// included; the training errors are the last kept point's).
 pub fn fit_servos_on_robot(
     robot: &WorldConfig,
     base: &WorldConfig,
