@@ -363,13 +363,28 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
             let _ = writeln!(
                 md,
                 "\n{} has a dead time of its own, so it was also replayed on the final robot \
-                 (the model's robot with the effects found, every recorded servo fitted to its \
-                 own training readings through {} replays; this joint's kp × {:.2}, kd × {:.2}): \
+                 (the model's robot with the effects found, every servo of its limb fitted to the \
+                 training readings of the limb's recorded joints through {} replays; this joint's \
+                 kp × {:.2}, kd × {:.2}; {}): \
                  {:.3}° training, {:.3}° held out, against its chain model's {:.3}° and {:.3}°. {}",
                 j.joint.name(),
                 rf.replays,
                 rf.kp_scale,
                 rf.kd_scale,
+                if rf.servos.is_empty() {
+                    "no other servo".to_string()
+                } else {
+                    rf.servos
+                        .iter()
+                        .map(|(n, kp, kd, rec)| {
+                            format!(
+                                "{n}{} kp × {kp:.2}, kd × {kd:.2}",
+                                if *rec { "" } else { " (not recorded)" }
+                            )
+                        })
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                },
                 rf.robot.rmse,
                 rf.robot.heldout_rmse,
                 rf.chain.rmse,

@@ -475,13 +475,12 @@ fn a_dead_time_found_with_the_search_term_is_refitted_on_the_final_term_and_judg
     // held out). The final refit fits the dead time again on that term, so the finding must cut
     // the joint's held-out error there with a dead time of its own (within the 20 % of
     // the hidden one), and the evidence must give the search's value. A joint with a dead time
-    // of its own is then replayed on the final robot with every recorded servo fitted to its
-    // own training readings: the replay follows them closer than the chain model (a lag plus
-    // the term), so its errors must be the joint's final ones, in the finding, the stages and
-    // the evidence, and it must follow the held-out readings closer too (0.029° against 0.072°
-    // in session 39). The 3× must then hold on the set: with the neighbours fitted too
-    // the replay comes to the truth's own reference (3.17×; 3.19× in session 39, 2.76× with
-    // only this servo fitted).
+    // of its own is then replayed on the final robot with every servo of its leg fitted to the
+    // readings, the recorded ones and those the recording does not show: the replay follows
+    // them closer than the chain model (a lag plus the term), so its errors must be the joint's
+    // final ones, in the finding, the stages and the evidence, and it must follow the held-out
+    // readings closer too (0.030° against 0.072° in session 40). The 3× must then hold
+    // on the set (3.09× in session 40; 2.76× with only this servo fitted, session 38).
     use nao_kick_sim::gap::fit::Effect;
     let opts = GapOptions {
         seed: 3,
@@ -558,6 +557,54 @@ fn a_dead_time_found_with_the_search_term_is_refitted_on_the_final_term_and_judg
         .filter(|r| r.joint != h.joint)
         .all(|r| r.on_robot_final.is_none()));
     assert_eq!(a.report.final_, a.stages.last().unwrap().1);
+    assert!(sc.shrink >= 3.0, "gap shrink {:.2}×", sc.shrink);
+}
+
+#[test]
+fn a_knees_dead_time_shrinks_3x_once_its_legs_unrecorded_servos_are_fitted_where_the_recorded_truth_cannot(
+) {
+    // the simulator's set 24 of seed 3 (as `gap --benchmark-case 24 --seed 3`): a knee's dead
+    // time 10 ms beyond the robot's. The data's robot has every leg servo's gains perturbed,
+    // the ones the CSV does not show too, and its HipYawPitch motor (kp × 1.21, kd × 0.84 of
+    // the model's) swings the knee's leg. With the unrecorded servos at the model's gains, even
+    // the truth (the hidden dead time and every recorded servo at its true gains) shrinks the
+    // knee's gap only 2.54× on the model's robot. The knee, replayed on the final robot with
+    // every servo of its leg fitted to the readings, recorded or not, must be named right and
+    // shrink by the 3× (4.80× in session 40; 2.49× with the recorded servos alone).
+    use nao_kick_sim::gap::bench::{case, truth_shrink};
+    use nao_kick_sim::gap::synth::record;
+    let base = WorldConfig::embedded();
+    let opts = GapOptions {
+        seed: 3,
+        ..GapOptions::default()
+    };
+    let (rec, a, sc) = inspect_case(&base, Source::Simulator, 24, false, 3, &opts).unwrap();
+    assert!(sc.hit, "{:?}", sc.found);
+    let knee = sc.hidden[0].joint;
+    let jr = a.joints.iter().find(|r| r.joint == knee).unwrap();
+    let rf = jr
+        .on_robot_final
+        .as_ref()
+        .expect("replayed on the final robot");
+    assert!(rf.used, "{rf:?}");
+    // the HipYawPitch motor and the hip above the knee are among the servos fitted, unrecorded
+    for name in ["LHipYawPitch", "LHipPitch"] {
+        assert!(
+            rf.servos.iter().any(|s| s.0 == name && !s.3),
+            "{name} not fitted: {:?}",
+            rf.servos
+        );
+    }
+    // the data the workflow saw are those the generator recorded
+    let c = case(&base, 24, false, 3);
+    assert_eq!(record(&c).unwrap().as_written().unwrap(), rec);
+    let reference = truth_shrink(&c.world, &rec, &c.hidden, &a)
+        .unwrap()
+        .unwrap();
+    assert!(
+        reference < 3.0,
+        "the recorded truth reaches {reference:.2}×"
+    );
     assert!(sc.shrink >= 3.0, "gap shrink {:.2}×", sc.shrink);
 }
 

@@ -142,9 +142,10 @@ pub struct JointResult {
 }
 
 /// A joint with a dead time of its own, replayed on the final robot: the model's robot with the
-/// effects found and every recorded servo fitted through replays to its own training readings,
-/// all together (`replayfit::fit_servos_on_robot`; the neighbours move this joint too, and their
-/// lag matching is only a first step). A lag
+/// effects found and every servo of the joint's limb fitted through replays to the training
+/// readings of the limb's recorded joints, all together, the servos the recording does not show
+/// too (`replayfit::fit_servos_on_robot`; the neighbours move this joint too, the recorded ones'
+/// lag matching is only a first step, and the others are at the model's gains). A lag
 /// plus the multibody term cannot always carry a dead time the robot-wide one does not have
 /// (the term is the replayed leg's motion, and a joint that carries the leg below it moves that
 /// leg later than its lag alone says); the replayed robot has the dead time in its structure.
@@ -163,6 +164,9 @@ pub struct RobotFinal {
     pub used: bool,
     /// Replays the fit took.
     pub replays: usize,
+    /// The servos fitted beside it, recorded or not (name, kp and kd as multiples of the
+    /// model's, recorded), in the robot's joint order.
+    pub servos: Vec<(String, f64, f64, bool)>,
     /// The replayed angles (rad) of the first held-out trial, for the plot.
     #[serde(skip)]
     pub heldout_trace: Vec<f64>,
@@ -1057,8 +1061,8 @@ fn matched_gains(
         .collect()
 }
 
-/// Most replays of the joint fit of every recorded servo on the final robot.
-const SERVOS_MAX_REPLAYS: usize = 32;
+/// Most replays of the fit of a limb's servos on the final robot.
+const SERVOS_MAX_REPLAYS: usize = 80;
 
 /// Replays each joint with a dead time of its own on the final robot (see [`RobotFinal`]),
 /// and makes the replay's errors the joint's final ones where it follows the training readings
@@ -1088,8 +1092,17 @@ fn on_final_robot(
     let emb = crate::config::WorldConfig::embedded();
     let cfg = with.apply_to_world(&emb);
     let base_cfg = model.apply_to_world(&emb);
-    // every recorded servo fitted, from the gains the final term matched to its lag
-    let joints: Vec<Joint> = results.iter().map(|r| r.joint).collect();
+    // every recorded servo that can move such a joint (those of its limb: the hung-up robot's
+    // torso is fixed), from the gains the final term matched to its lag, and the leg servos the
+    // recording does not show that can, from the model's gains
+    let targets: Vec<Joint> = own.iter().map(|&i| results[i].joint).collect();
+    let recorded: Vec<Joint> = results.iter().map(|r| r.joint).collect();
+    let joints: Vec<Joint> = recorded
+        .iter()
+        .copied()
+        .filter(|&j| targets.iter().any(|&t| super::replayfit::moves(j, t)))
+        .collect();
+    let unseen = super::replayfit::unseen_leg_servos(&recorded, &targets);
     let start: BTreeMap<Joint, (f64, f64)> = joints
         .iter()
         .map(|j| {
@@ -1104,12 +1117,14 @@ fn on_final_robot(
         .flat_map(|d| d.test.iter().map(|s| s.trial))
         .collect();
     progress(&format!(
-        "replaying {} (a dead time of its own) on the final robot, every recorded servo fitted \
-         to its readings",
+        "replaying {} (a dead time of its own) on the final robot, {} recorded and {} \
+         unrecorded servo(s) of its limb fitted to the readings",
         own.iter()
             .map(|&i| results[i].joint.name())
             .collect::<Vec<_>>()
-            .join(", ")
+            .join(", "),
+        joints.len(),
+        unseen.len()
     ));
     let all = pool.install(|| {
         super::replayfit::fit_servos_on_robot(
@@ -1117,6 +1132,7 @@ fn on_final_robot(
             &base_cfg,
             rec,
             &joints,
+            &unseen,
             &test_ids,
             &start,
             SERVOS_MAX_REPLAYS,
@@ -1152,6 +1168,12 @@ fn on_final_robot(
             chain,
             used,
             replays: all.replays,
+            servos: all
+                .scales
+                .iter()
+                .filter(|(s, _)| **s != j)
+                .map(|(s, &(kp, kd))| (s.name().to_string(), kp, kd, recorded.contains(s)))
+                .collect(),
             heldout_trace,
         });
     }
@@ -2045,10 +2067,14 @@ fn assemble(
         {
             let _ = write!(
                 evidence,
-                "; replayed on the final robot with every recorded servo fitted to its readings \
-                 (this one kp × {:.2}, kd × {:.2}) it is {:.3}° off its held-out readings (its \
-                 chain model {:.3}°)",
-                rf.kp_scale, rf.kd_scale, rf.robot.heldout_rmse, rf.chain.heldout_rmse
+                "; replayed on the final robot with every servo of its limb fitted to the readings \
+                 ({} of them not recorded; this one kp × {:.2}, kd × {:.2}) it is {:.3}° off its \
+                 held-out readings (its chain model {:.3}°)",
+                rf.servos.iter().filter(|s| !s.3).count(),
+                rf.kp_scale,
+                rf.kd_scale,
+                rf.robot.heldout_rmse,
+                rf.chain.heldout_rmse
             );
         }
         findings.push(Finding {

@@ -148,9 +148,10 @@ pub struct GapOptions {
     /// test (`gap::joints`). The term of a robot without the effect can hide part of it.
     pub second_look_ratio: f64,
     /// A joint found with a dead time of its own is also replayed on the final robot (the
-    /// model's robot with the effects found, every recorded servo fitted to its own training
-    /// readings through replays, `gap::replayfit`); when that follows the training readings closer than the
-    /// joint's chain model does, the replay's errors are the joint's final ones.
+    /// model's robot with the effects found, every servo of the joint's limb, recorded or not,
+    /// fitted to the training readings through replays, `gap::replayfit`); when that follows
+    /// the training readings closer than the joint's chain model does, the replay's errors are
+    /// the joint's final ones.
     pub delay_on_robot: bool,
 }
 

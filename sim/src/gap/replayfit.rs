@@ -16,10 +16,11 @@
 //! the others keep the chain-model judgement.
 //!
 //! A joint found with a dead time of its own is replayed once more on the final robot
-//! (`gap::joints`), with every recorded servo fitted to its own readings at once
-//! ([`fit_servos_on_robot`], Gauss–Newton through replays): a joint's readings carry its
-//! neighbours' gains as well as its own, and the multibody term's lag matching leaves those
-//! 10–30 % off.
+//! (`gap::joints`), with every servo of its limb fitted to the readings at once, the recorded
+//! ones and those the recording does not show ([`fit_servos_on_robot`], Levenberg–Marquardt
+//! through replays): a joint's readings carry its neighbours' gains as well as its own, the
+//! multibody term's lag matching leaves the recorded ones 10–30 % off, and nothing but the
+//! readings tells the others.
 
 use super::fit::Effect;
 use super::multibody::replay_trial;
@@ -321,142 +322,250 @@ fn sum_sq(r: &[f64]) -> f64 {
 
 /// Relative step of the finite differences in ln kp and ln kd.
 const FD_STEP: f64 = 0.05;
-/// Relative damping of the Gauss–Newton steps of [`fit_servos_on_robot`].
-const DAMPING: f64 = 1e-3;
-/// Largest change of ln kp or ln kd in one step of [`fit_servos_on_robot`].
+/// Levenberg–Marquardt damping of [`fit_servos_on_robot`]'s first step, relative to the
+/// diagonal of the normal equations.
+const DAMPING: f64 = 1e-2;
+/// Largest change of any ln kp or ln kd in one step of [`fit_servos_on_robot`] (the step is
+/// shortened as a whole, so that it keeps its direction).
 const MAX_LOG_STEP: f64 = 0.3;
+/// The fitted gains stay within this factor of the model's either way.
+const MAX_SCALE: f64 = 5.0;
 
-/// Fits the servo gains of every joint in `joints` on `robot` together, each joint's to its
-/// own training readings (the trials of `rec` not in `test_ids`), from `start` (multiples of
-/// `base`'s gains per joint; 1 where not given), by Gauss–Newton in ln kp and ln kd.
+/// Which part of the hung-up robot a joint moves. The torso is held fixed, so a servo moves
+/// the joints of its own limb; the one HipYawPitch motor turns both hip hinges and so moves
+/// both legs. A leg's servos reach the other leg only through the give of that motor (its
+/// hinges are one), which [`moves`] leaves out: in simulator seed 3's set 24, the other leg's
+/// knee at the model's gains instead of its own moves a knee's replay by 0.004° in training and
+/// nothing held out, where the HipYawPitch motor's own gains move it by 0.05°.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Limb {
+    LeftLeg,
+    RightLeg,
+    BothLegs,
+    LeftArm,
+    RightArm,
+    Head,
+}
+
+fn limb(j: Joint) -> Limb {
+    let n = j.name();
+    if n.contains("HipYawPitch") {
+        Limb::BothLegs
+    } else if n.starts_with("Head") {
+        Limb::Head
+    } else if j.is_leg() {
+        if n.starts_with('L') {
+            Limb::LeftLeg
+        } else {
+            Limb::RightLeg
+        }
+    } else if n.starts_with('L') {
+        Limb::LeftArm
+    } else {
+        Limb::RightArm
+    }
+}
+
+/// The servos of `servos` (indices) in groups that one replay can perturb together: no two in
+/// a group move a common joint of `recorded`, so each recorded joint's change in that replay is
+/// one servo's doing.
+fn column_groups(servos: &[Joint], recorded: &[Joint]) -> Vec<Vec<usize>> {
+    let apart = |a: Joint, b: Joint| !recorded.iter().any(|&j| moves(a, j) && moves(b, j));
+    let mut groups: Vec<Vec<usize>> = vec![];
+    for (i, &s) in servos.iter().enumerate() {
+        match groups
+            .iter_mut()
+            .find(|g| g.iter().all(|&k| apart(servos[k], s)))
+        {
+            Some(g) => g.push(i),
+            None => groups.push(vec![i]),
+        }
+    }
+    groups
+}
+
+/// Whether `servo`'s gains can move `joint`'s angle on the hung-up robot (see [`Limb`]).
+pub fn moves(servo: Joint, joint: Joint) -> bool {
+    let (s, j) = (limb(servo), limb(joint));
+    s == j
+        || (s == Limb::BothLegs && matches!(j, Limb::LeftLeg | Limb::RightLeg))
+        || (j == Limb::BothLegs && matches!(s, Limb::LeftLeg | Limb::RightLeg))
+}
+
+/// The leg servos the recording does not show (not in `recorded`) that can move a joint of
+/// `targets` on the hung-up robot: those of its own leg, and the HipYawPitch motor, which
+/// turns both hips. Arms and head move no leg, and for a target outside the legs none is given.
+pub fn unseen_leg_servos(recorded: &[Joint], targets: &[Joint]) -> Vec<Joint> {
+    crate::motor::identify::leg_motors()
+        .into_iter()
+        .filter(|s| !recorded.contains(s) && targets.iter().any(|&t| t.is_leg() && moves(*s, t)))
+        .collect()
+}
+
+/// Solves the symmetric positive definite system `a x = b` (dense, by Cholesky). None when `a`
+/// is not positive definite.
+fn solve_spd(a: &[Vec<f64>], b: &[f64]) -> Option<Vec<f64>> {
+    let m = b.len();
+    let mat = nalgebra::DMatrix::from_fn(m, m, |p, q| a[p][q]);
+    let chol = mat.cholesky()?;
+    let x = chol.solve(&nalgebra::DVector::from_column_slice(b));
+    x.iter()
+        .all(|v| v.is_finite())
+        .then(|| x.iter().copied().collect())
+}
+
+/// Fits the servo gains of every joint in `joints` (recorded: each has readings in `rec`) and
+/// of every servo in `unseen` (not recorded) on `robot` together, to the recorded joints'
+/// training readings (the trials of `rec` not in `test_ids`), from `start` (multiples of
+/// `base`'s gains per servo; 1 where not given), by Levenberg–Marquardt in ln kp and ln kd.
 ///
-/// One replay moves every joint, so the finite differences move every joint at once: per
-/// coordinate one replay with each joint's gain raised by [`FD_STEP`] and one with the gains of
-/// every other joint in chain order lowered instead (the four replays in parallel on the
-/// caller's rayon pool). Their half sum or half difference gives each joint a column of its own
-/// gain's effect on it, free of its neighbours' on either side in the chain (those two apart
-/// remain, and are small). Each joint then takes its own Gauss–Newton step (at most
-/// [`MAX_LOG_STEP`] per coordinate), and the combined point, where the joints' moves meet, is
-/// kept when its replay lowers the joints' summed training error; otherwise the steps are
-/// halved, twice at most. Stops when a step gains less than 0.1 %, when no halved step helps, or
-/// before `max_replays` would be passed (the final replay, of the held-out trials alone,
-/// included; the training errors are the last kept point's).
+/// A recorded joint's readings carry the gains of every servo of its limb, the unseen ones
+/// too: a knee's steps swing its leg about the hip above it, and how far depends on the hip's
+/// stiffness. So the Jacobian is full: one replay per gain, except that servos of different
+/// limbs (which the fixed torso keeps apart, see [`Limb`]) are raised by [`FD_STEP`] in the
+/// same replay and each recorded joint's change is put down to its own limb's servo. Those replays run in parallel
+/// on the caller's rayon pool. The step (shortened to at most [`MAX_LOG_STEP`] in any
+/// coordinate, the gains kept within [`MAX_SCALE`] of the model's) is kept when its replay
+/// lowers the summed training error; otherwise the damping rises tenfold, twice at most. Stops
+/// when a step gains less than 0.1 %, when no damped step helps, or before `max_replays` would
+/// be passed (the final replay, of the held-out trials alone, included; the training errors
+/// are the last kept point's).
+#[allow(clippy::too_many_arguments)]
 pub fn fit_servos_on_robot(
     robot: &WorldConfig,
     base: &WorldConfig,
     rec: &Recording,
     joints: &[Joint],
+    unseen: &[Joint],
     test_ids: &BTreeSet<u64>,
     start: &std::collections::BTreeMap<Joint, (f64, f64)>,
     max_replays: usize,
 ) -> Result<ServosFit> {
     let train_rec = trials_of(rec, test_ids, false);
-    // in chain order (the enum's), for the alternating differences
     let mut joints = joints.to_vec();
     joints.sort();
     joints.dedup();
     let joints = &joints[..];
-    let n = joints.len();
-    // x[i] = (ln kp, ln kd) as multiples of the model's
-    let mut x: Vec<[f64; 2]> = joints
+    // the fitted servos: the recorded ones first, then the unseen
+    let mut servos = joints.to_vec();
+    servos.extend(unseen.iter().filter(|s| !joints.contains(s)));
+    servos[joints.len()..].sort();
+    servos.dedup();
+    let m = servos.len();
+    let bound = MAX_SCALE.ln();
+    let mut x: Vec<f64> = servos
         .iter()
-        .map(|j| {
+        .flat_map(|j| {
             let (kp, kd) = start.get(j).copied().unwrap_or((1.0, 1.0));
-            [kp.ln(), kd.ln()]
+            [kp.ln().clamp(-bound, bound), kd.ln().clamp(-bound, bound)]
         })
         .collect();
-    let cfg_at = |x: &[[f64; 2]]| -> WorldConfig {
+    let cfg_at = |x: &[f64]| -> WorldConfig {
         let mut c = robot.clone();
-        for (j, xj) in joints.iter().zip(x) {
+        for (i, j) in servos.iter().enumerate() {
             let mut g = base.gains_for(*j).clone();
-            g.kp_nm_per_rad *= xj[0].exp();
-            g.kd_nms_per_rad *= xj[1].exp();
+            g.kp_nm_per_rad *= x[2 * i].exp();
+            g.kd_nms_per_rad *= x[2 * i + 1].exp();
             c.servo.joints.insert(j.name().to_string(), g);
         }
         c
     };
-    let res = |x: &[[f64; 2]]| residuals_each(&cfg_at(x), &train_rec, joints);
+    let res = |x: &[f64]| residuals_each(&cfg_at(x), &train_rec, joints);
     let mut r = res(&x)?;
     let mut replays = 1;
-    'outer: while replays + 5 < max_replays {
-        // per coordinate two replays: every joint's gain raised, and the even joints' raised
-        // with the odd ones' lowered. Their half sum (even joints) or half difference (odd
-        // joints) holds a joint's own column without its neighbours' on either side in the
-        // chain (`joints` is in chain order), which would otherwise pass for its own
-        let shifted = |k: usize, alternate: bool| -> Vec<[f64; 2]> {
-            x.iter()
-                .enumerate()
-                .map(|(i, xj)| {
-                    let mut y = *xj;
-                    y[k] += if alternate && i % 2 == 1 {
-                        -FD_STEP
-                    } else {
-                        FD_STEP
-                    };
-                    y
-                })
-                .collect()
-        };
-        let points = [
-            shifted(0, false),
-            shifted(0, true),
-            shifted(1, false),
-            shifted(1, true),
-        ];
-        let rs: Vec<Vec<Vec<f64>>> = points.par_iter().map(|p| res(p)).collect::<Result<_>>()?;
-        replays += 4;
-        // per joint the normal equations of its two columns
-        let mut a = vec![[[0.0f64; 2]; 2]; n];
-        let mut g = vec![[0.0f64; 2]; n];
-        for i in 0..n {
-            for (t, e0) in r[i].iter().enumerate() {
-                let col = |k: usize| {
-                    let (all, alt) = (rs[2 * k][i][t], rs[2 * k + 1][i][t]);
-                    if i % 2 == 0 {
-                        (0.5 * (all + alt) - e0) / FD_STEP
-                    } else {
-                        0.5 * (all - alt) / FD_STEP
-                    }
-                };
-                let col = [col(0), col(1)];
-                for p in 0..2 {
-                    g[i][p] += col[p] * e0;
-                    for q in 0..2 {
-                        a[i][p][q] += col[p] * col[q];
-                    }
+    let groups = column_groups(&servos, joints);
+    let per_step = 2 * groups.len();
+    let mut lambda = DAMPING;
+    'outer: while replays + per_step + 2 <= max_replays {
+        // per gain (kp, kd) and group one replay with the group's servos raised
+        let points: Vec<(usize, &Vec<usize>)> = (0..2)
+            .flat_map(|k| groups.iter().map(move |g| (k, g)))
+            .collect();
+        let rs: Vec<Vec<Vec<f64>>> = points
+            .par_iter()
+            .map(|(k, g)| {
+                let mut y = x.clone();
+                for &i in g.iter() {
+                    y[2 * i + k] += FD_STEP;
                 }
+                res(&y)
+            })
+            .collect::<Result<_>>()?;
+        replays += points.len();
+        // the Jacobian's columns: coordinate 2i + k, per recorded joint the change its limb's
+        // servo made (zero where the servo cannot move the joint)
+        let mut col: Vec<Vec<Vec<f64>>> = vec![vec![]; 2 * m];
+        for ((k, g), rk) in points.iter().zip(&rs) {
+            for &i in g.iter() {
+                col[2 * i + k] = joints
+                    .iter()
+                    .enumerate()
+                    .map(|(a, &j)| {
+                        if moves(servos[i], j) {
+                            rk[a]
+                                .iter()
+                                .zip(&r[a])
+                                .map(|(p, q)| (p - q) / FD_STEP)
+                                .collect()
+                        } else {
+                            vec![0.0; r[a].len()]
+                        }
+                    })
+                    .collect();
+            }
+        }
+        let dot = |u: &[Vec<f64>], v: &[Vec<f64>]| -> f64 {
+            u.iter()
+                .zip(v)
+                .map(|(a, b)| a.iter().zip(b).map(|(p, q)| p * q).sum::<f64>())
+                .sum()
+        };
+        let dim = 2 * m;
+        let mut a = vec![vec![0.0; dim]; dim];
+        let mut g = vec![0.0; dim];
+        for p in 0..dim {
+            g[p] = dot(&col[p], &r);
+            for q in p..dim {
+                let v = dot(&col[p], &col[q]);
+                a[p][q] = v;
+                a[q][p] = v;
             }
         }
         let now: f64 = r.iter().map(|ri| sum_sq(ri)).sum();
-        // the Gauss–Newton step per joint (lightly damped against a flat direction), halved
-        // while the combined point does not lower the summed error
-        let step: Vec<[f64; 2]> = (0..n)
-            .map(|i| {
-                let m = [
-                    [a[i][0][0] * (1.0 + DAMPING), a[i][0][1]],
-                    [a[i][1][0], a[i][1][1] * (1.0 + DAMPING)],
-                ];
-                let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
-                if !(det.is_finite() && det > 0.0) {
-                    return [0.0, 0.0];
-                }
-                let d0 = -(m[1][1] * g[i][0] - m[0][1] * g[i][1]) / det;
-                let d1 = -(m[0][0] * g[i][1] - m[1][0] * g[i][0]) / det;
-                [
-                    d0.clamp(-MAX_LOG_STEP, MAX_LOG_STEP),
-                    d1.clamp(-MAX_LOG_STEP, MAX_LOG_STEP),
-                ]
-            })
-            .collect();
-        let mut scale = 1.0;
+        let scale_diag = a
+            .iter()
+            .enumerate()
+            .map(|(p, row)| row[p])
+            .fold(0.0, f64::max);
+        let mut tries = 0;
         loop {
-            if replays + 2 > max_replays {
+            if replays + 2 > max_replays || tries > 2 {
                 break 'outer;
             }
-            let next: Vec<[f64; 2]> = x
+            tries += 1;
+            // Marquardt's diagonal, with a floor for a gain the readings barely see
+            let damped: Vec<Vec<f64>> = (0..dim)
+                .map(|p| {
+                    (0..dim)
+                        .map(|q| {
+                            if p == q {
+                                a[p][p] + lambda * a[p][p].max(1e-6 * scale_diag)
+                            } else {
+                                a[p][q]
+                            }
+                        })
+                        .collect()
+                })
+                .collect();
+            let rhs: Vec<f64> = g.iter().map(|v| -v).collect();
+            let Some(d) = solve_spd(&damped, &rhs) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let next: Vec<f64> = x
                 .iter()
-                .zip(&step)
-                .map(|(xi, si)| [xi[0] + scale * si[0], xi[1] + scale * si[1]])
+                .zip(&d)
+                .map(|(xi, di)| (xi + di.clamp(-MAX_LOG_STEP, MAX_LOG_STEP)).clamp(-bound, bound))
                 .collect();
             let rn = res(&next)?;
             replays += 1;
@@ -464,15 +573,13 @@ pub fn fit_servos_on_robot(
             if at < now {
                 x = next;
                 r = rn;
+                lambda = (lambda * 0.3).max(1e-6);
                 if at > now * (1.0 - 1e-3) {
                     break 'outer;
                 }
                 break;
             }
-            scale *= 0.5;
-            if scale < 0.2 {
-                break 'outer;
-            }
+            lambda *= 10.0;
         }
     }
     // the training residuals are those of the last point kept; the held-out trials are replayed
@@ -486,10 +593,10 @@ pub fn fit_servos_on_robot(
     replays += 1;
     Ok(ServosFit {
         robot: fitted,
-        scales: joints
+        scales: servos
             .iter()
-            .zip(&x)
-            .map(|(j, xj)| (*j, (xj[0].exp(), xj[1].exp())))
+            .enumerate()
+            .map(|(i, j)| (*j, (x[2 * i].exp(), x[2 * i + 1].exp())))
             .collect(),
         sse: joints.iter().copied().zip(sse).collect(),
         replays,
@@ -500,6 +607,30 @@ pub fn fit_servos_on_robot(
 mod tests {
     use super::*;
     use crate::effects::{Backlash, CoulombFriction, Gain, SensorOffset};
+
+    /// Three 1.5 s trials of `joints` recorded on the model's hung-up robot with the servos of
+    /// `scaled` at (kp, kd) times the model's gains.
+    fn recorded_with_gains(scaled: &[(Joint, f64, f64)], joints: &[Joint], seed: u64) -> Recording {
+        use crate::gap::synth::{record, Case};
+        let base = WorldConfig::embedded();
+        let mut world = base.clone();
+        for &(j, kp, kd) in scaled {
+            let mut g = base.gains_for(j).clone();
+            g.kp_nm_per_rad *= kp;
+            g.kd_nms_per_rad *= kd;
+            world.servo.joints.insert(j.name().to_string(), g);
+        }
+        let case = Case {
+            world,
+            joints: joints.to_vec(),
+            hidden: vec![],
+            trials: 3,
+            seconds: 1.5,
+            seed,
+            excitation: Default::default(),
+        };
+        record(&case).unwrap().as_written().unwrap()
+    }
 
     #[test]
     fn a_servo_fitted_through_replays_recovers_the_gains_that_recorded_the_data() {
@@ -537,7 +668,6 @@ mod tests {
 
     #[test]
     fn servos_fitted_together_recover_each_joints_gains_beside_neighbours_that_move_it() {
-        use crate::gap::synth::{record, Case};
         // a hip pitch, the knee below it and the ankle pitch below that, recorded with gains of
         // their own; all three start from the model's gains. The hip swings the knee and the
         // knee the ankle, so each one's readings carry its neighbours' gains too
@@ -547,27 +677,20 @@ mod tests {
             (Joint::LKneePitch, 1.2, 0.85),
             (Joint::LAnklePitch, 0.85, 1.2),
         ];
-        let mut world = base.clone();
-        for (j, kp, kd) in truth {
-            let mut g = base.gains_for(j).clone();
-            g.kp_nm_per_rad *= kp;
-            g.kd_nms_per_rad *= kd;
-            world.servo.joints.insert(j.name().to_string(), g);
-        }
         let joints: Vec<Joint> = truth.iter().map(|t| t.0).collect();
-        let case = Case {
-            world,
-            joints: joints.clone(),
-            hidden: vec![],
-            trials: 3,
-            seconds: 1.5,
-            seed: 12,
-            excitation: Default::default(),
-        };
-        let rec = record(&case).unwrap().as_written().unwrap();
+        let rec = recorded_with_gains(&truth, &joints, 12);
         let test: BTreeSet<u64> = [2].into();
-        let f = fit_servos_on_robot(&base, &base, &rec, &joints, &test, &Default::default(), 32)
-            .unwrap();
+        let f = fit_servos_on_robot(
+            &base,
+            &base,
+            &rec,
+            &joints,
+            &[],
+            &test,
+            &Default::default(),
+            32,
+        )
+        .unwrap();
         // the readings are the true angles to the encoder's 0.1° step; a gain that leaves a
         // joint's angle within that step is as good as the truth to the fit, so 10 % on each
         // (the knee's kd, which the short steps barely test, is the loosest)
@@ -589,6 +712,97 @@ mod tests {
             assert!(held_out < 0.05, "{}: held-out {held_out}°", j.name());
         }
         assert!(f.replays <= 32, "{} replays", f.replays);
+    }
+
+    #[test]
+    fn an_unrecorded_hip_servo_fitted_from_the_knees_readings_brings_the_knee_to_the_encoder_floor()
+    {
+        // a left knee and the right hip pitch recorded, both at the model's gains. The
+        // HipYawPitch motor, not recorded, is stiffer and less damped in the data: the hip
+        // pitch's steps turn that hinge, which turns both legs, and the knee's steps swing its
+        // leg about it; how far shows in the knee's own readings
+        let base = WorldConfig::embedded();
+        let hip = Joint::LHipYawPitch;
+        let joints = vec![Joint::LKneePitch, Joint::RHipPitch];
+        let rec = recorded_with_gains(&[(hip, 1.6, 0.7)], &joints, 21);
+        let test: BTreeSet<u64> = [2].into();
+        let unseen = unseen_leg_servos(&joints, &[Joint::LKneePitch]);
+        // the knee's own leg and the HipYawPitch motor that turns both hips; not the other leg
+        assert_eq!(
+            unseen,
+            vec![
+                hip,
+                Joint::LHipRoll,
+                Joint::LHipPitch,
+                Joint::LAnklePitch,
+                Joint::LAnkleRoll
+            ]
+        );
+        let knee_held_out = |f: &ServosFit| {
+            let (_, held) = f.sse[&Joint::LKneePitch];
+            (held.0 / held.1 as f64).sqrt().to_degrees()
+        };
+        let fit = |unseen: &[Joint]| {
+            fit_servos_on_robot(
+                &base,
+                &base,
+                &rec,
+                &joints,
+                unseen,
+                &test,
+                &Default::default(),
+                48,
+            )
+            .unwrap()
+        };
+        let (none, with) = (fit(&[]), fit(&unseen));
+        // the readings are the true angle to the encoder's 0.1° step (0.029° RMS); 0.045°
+        // leaves room for gains the short trials barely test (0.033° here). The recorded
+        // servos alone cannot stand in for the hip: the knee stays at least 1.5× further off
+        // (0.080°)
+        let (a, b) = (knee_held_out(&none), knee_held_out(&with));
+        assert!(b < 0.045, "with the hip fitted: {b}° held out");
+        assert!(a > 1.5 * b, "without: {a}°, with: {b}°");
+        assert!(with.replays <= 48, "{} replays", with.replays);
+        // the hip's stiffness is the one the data's leg had, within 25 %
+        let (kp, _) = with.scales[&hip];
+        assert!((kp / 1.6 - 1.0).abs() < 0.25, "hip kp × {kp} (true 1.6)");
+    }
+
+    #[test]
+    fn servos_of_different_limbs_share_a_finite_difference_replay_and_the_hip_yaw_motor_shares_none(
+    ) {
+        use Joint::*;
+        // recorded: a left knee and a right ankle
+        let recorded = [LKneePitch, RAnklePitch];
+        let servos = [
+            LKneePitch,
+            RAnklePitch,
+            LHipYawPitch,
+            LHipPitch,
+            RHipPitch,
+            RHipRoll,
+        ];
+        let groups = column_groups(&servos, &recorded);
+        let mut seen: Vec<usize> = groups.iter().flatten().copied().collect();
+        seen.sort();
+        assert_eq!(seen, (0..servos.len()).collect::<Vec<_>>());
+        for g in &groups {
+            // no recorded joint is moved by two servos of one group
+            for &j in &recorded {
+                assert!(
+                    g.iter().filter(|&&k| moves(servos[k], j)).count() <= 1,
+                    "{g:?}"
+                );
+            }
+        }
+        // the HipYawPitch motor moves both legs, so it is alone; the rest pair left with right,
+        // so the right leg's three servos and that motor make four replays, not six
+        assert!(groups.contains(&vec![2]));
+        assert_eq!(groups.len(), 4);
+        assert!(moves(LHipYawPitch, RAnkleRoll) && moves(RAnkleRoll, LHipYawPitch));
+        assert!(!moves(LHipPitch, RKneePitch) && !moves(LShoulderPitch, LKneePitch));
+        assert!(unseen_leg_servos(&recorded, &[LShoulderPitch]).is_empty());
     }
 
     #[test]
