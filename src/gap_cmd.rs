@@ -786,9 +786,10 @@ fn short_shrinks_section(md: &mut String, scores: &[(bool, CaseScore)]) {
         "\n## Data sets whose gap shrank less than 3×\n\nEach with the shrink of the truth \
          itself replayed on the model's robot: the data's robot with its hidden effects and every \
          recorded servo's true gains, the servos the recording does not show at the model's \
-         gains (nothing in the CSV tells them). The scorer uses the truth; the workflow never \
-         sees it. Where that is under 3×, knowing every hidden parameter and every recorded \
-         servo exactly would not reach 3× on the model's robot either.\n\n\
+         gains. The scorer uses the truth; the workflow never sees it. Where that is under 3×, \
+         knowing every hidden parameter and every recorded servo exactly would not reach 3× on \
+         the model's robot either; only what the recorded readings tell of the other servos \
+         can (the workflow fits them for a joint's own dead time).\n\n\
          | data set | hidden | gap shrink | the truth on the model's robot |\n|---|---|---|---|\n",
     );
     for s in short {

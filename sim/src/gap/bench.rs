@@ -550,8 +550,9 @@ pub fn truth_shrink(
 
 /// RMSE (deg) of `joint`'s readings in the trials `ids` of `rec` against the data's own robot
 /// `world` replayed with every servo the recording does not show put back at the model's
-/// gains (nothing in the CSV tells them): the truth as far as the recording can show it. None
-/// when the trials do not have the joint.
+/// gains: the truth as far as the recording shows it directly (the recorded joints' readings
+/// tell of the other servos only through what those do to them). None when the trials do not
+/// have the joint.
 pub fn truth_on_model_robot(
     world: &WorldConfig,
     rec: &Recording,
