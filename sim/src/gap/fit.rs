@@ -135,6 +135,15 @@ impl Effect {
         1
     }
 
+    /// Extra parameters the effect adds in `m`: a velocity limit on the servo's target keeps
+    /// the lag's V_max beside its two sides, one more than [`Effect::extra_params`].
+    pub fn extra_params_in(self, m: &JointModel) -> usize {
+        match (self, m.effects.velocity_limit.as_ref()) {
+            (Effect::VelocityLimit, Some(v)) if !v.in_servo => 2,
+            _ => self.extra_params(),
+        }
+    }
+
     /// The effect's parameters in `m`, by catalogue name (SI units).
     pub fn params_of(self, m: &JointModel) -> Vec<(&'static str, f64)> {
         let e = &m.effects;
@@ -532,6 +541,13 @@ fn fit_with(
         };
         x0.extend([vp.ln(), vn.ln()]);
         scale.extend([0.5, 0.5]);
+        if !in_servo {
+            // on the target the lag keeps a V_max of its own, which calibration fitted as one
+            // symmetric value between the joint's slow side and its fast one: free, from no
+            // lower than the limit's faster side
+            x0.push(start.motor.v_max_rad_s.max(vp.max(vn)).ln());
+            scale.push(0.5);
+        }
     } else {
         x0.push(start.motor.v_max_rad_s.ln());
         scale.push(0.5);
@@ -601,11 +617,14 @@ fn fit_with(
                 v_neg_rad_s: n,
                 in_servo,
             });
-            if in_servo {
-                // the limit replaces the lag's own V_max; on the target it leaves it as it is
-                m.motor.v_max_rad_s = p.max(n);
-            }
             i += 2;
+            if in_servo {
+                // the limit replaces the lag's own V_max
+                m.motor.v_max_rad_s = p.max(n);
+            } else {
+                m.motor.v_max_rad_s = x[i].exp().clamp(V_MAX_FLOOR, 500.0);
+                i += 1;
+            }
         } else {
             m.motor.v_max_rad_s = x[2].exp().clamp(V_MAX_FLOOR, 500.0);
             i += 1;

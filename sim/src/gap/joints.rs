@@ -956,7 +956,7 @@ fn analyse_at(
                     test0 = sse(&m0, &disc, &d_without.test).0;
                 }
                 let n = dd.train.iter().map(|s| s.measured.len()).sum::<usize>();
-                let k_extra = look.effect.extra_params() as f64;
+                let k_extra = look.effect.extra_params_in(&m1) as f64;
                 let dbic =
                     r.n_eff * (s1.max(1e-300) / train0.max(1e-300)).ln() + k_extra * r.n_eff.ln();
                 let ratio = (t1 / test0.max(1e-300)).sqrt();
@@ -1642,7 +1642,7 @@ fn search_joint(
             // a joint-specific dead time is a finding only when it departs from the robot's
             let params = eff.params_of(&m1);
             let (t1, _) = sse(&m1, disc, &d.test);
-            let k_extra = eff.extra_params() as f64;
+            let k_extra = eff.extra_params_in(&m1) as f64;
             let dbic = n_eff * (s1.max(1e-300) / cur_train.max(1e-300)).ln() + k_extra * n_eff.ln();
             let ratio = (t1 / cur_test.max(1e-300)).sqrt();
             // (over every sample here: a dead time or a one-sided limit that gains enough only
