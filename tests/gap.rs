@@ -609,6 +609,99 @@ fn a_knees_dead_time_shrinks_3x_once_its_legs_unrecorded_servos_are_fitted_where
 }
 
 #[test]
+fn a_one_sided_limit_on_the_servos_target_is_recovered_within_20_percent_with_the_lags_v_max_free_beside_it(
+) {
+    // the simulator's set 13 of seed 4 (as `gap --benchmark-case 13 --seed 4`): a hip roll
+    // limited to 1.87 rad/s one way (16 rad/s the other) on its servo's target, beside dry
+    // friction on the hip pitch. Calibration fits the roll one symmetric V_max (about 2.2 rad/s),
+    // a compromise between its slow side and its fast one. Kept beside a limit on the target,
+    // that V_max throttles the fast side, the placement in the servo wins and its slow side comes
+    // out 21.4 % off (session 40). With V_max free beside a limit on the target (one more
+    // parameter in the candidate's BIC), the limit must be named on the target, as the simulator
+    // places it, with its slow side within the 20 % (5.6 % in session 41).
+    use nao_kick_sim::gap::fit::Effect;
+    let opts = GapOptions {
+        seed: 4,
+        ..GapOptions::default()
+    };
+    let (_, a, sc) = inspect_case(
+        &WorldConfig::embedded(),
+        Source::Simulator,
+        13,
+        false,
+        4,
+        &opts,
+    )
+    .unwrap();
+    assert!(sc.hit, "{:?}", sc.found);
+    let (i, h) = sc
+        .hidden
+        .iter()
+        .enumerate()
+        .find(|(_, h)| h.effect == Effect::VelocityLimit)
+        .unwrap();
+    assert!(
+        sc.param_error[i].is_some_and(|e| e <= 0.2),
+        "slow side's error {:?}",
+        sc.param_error
+    );
+    let jr = a.joints.iter().find(|r| r.joint == h.joint).unwrap();
+    let limit = jr.models[2]
+        .effects
+        .velocity_limit
+        .as_ref()
+        .expect("a velocity limit in the final model");
+    assert!(!limit.in_servo, "placed in the servo: {limit:?}");
+    assert!(sc.shrink >= 3.0, "gap shrink {:.2}×", sc.shrink);
+}
+
+#[test]
+fn a_dead_time_shorter_than_the_robots_is_no_finding_where_a_freed_v_max_trades_against_it() {
+    // the simulator's set 25 of seed 3 (as `gap --benchmark-case 25 --seed 3`): a hip pitch
+    // limited to 2.10 rad/s one way (13 rad/s the other) on its servo's target, and the ankle
+    // pitch below it 10 ms beyond the robot's dead time. Once the hip's limit is in, with its V_max free, a dead time
+    // of the hip's own fits 21.5 ms, shorter than the robot's 33.9 ms: the lag's start traded
+    // against its speed. On its second look, before the rule, it was named at 28.1 ms. No
+    // command acts before it arrives, so a dead time shorter than the robot's must be turned
+    // down as such, and the set named exactly right.
+    use nao_kick_sim::gap::fit::Effect;
+    let opts = GapOptions {
+        seed: 3,
+        ..GapOptions::default()
+    };
+    let (_, a, sc) = inspect_case(
+        &WorldConfig::embedded(),
+        Source::Simulator,
+        25,
+        false,
+        3,
+        &opts,
+    )
+    .unwrap();
+    assert!(sc.hit, "{:?}", sc.found);
+    let limited = sc
+        .hidden
+        .iter()
+        .find(|h| h.effect == Effect::VelocityLimit)
+        .unwrap()
+        .joint;
+    let jr = a.joints.iter().find(|r| r.joint == limited).unwrap();
+    assert!(
+        jr.candidates.iter().any(|c| c.effect == Effect::Delay
+            && c.why_not
+                .iter()
+                .any(|w| w.starts_with("shorter than the robot"))),
+        "{:?}",
+        jr.candidates
+            .iter()
+            .filter(|c| c.effect == Effect::Delay)
+            .map(|c| (&c.params, &c.why_not))
+            .collect::<Vec<_>>()
+    );
+    assert!(sc.shrink >= 3.0, "gap shrink {:.2}×", sc.shrink);
+}
+
+#[test]
 fn a_one_sided_velocity_limit_that_gains_enough_only_towards_its_slow_side_is_named_on_its_second_look(
 ) {
     // the independent generator's set 13 of seed 2: an ankle roll whose velocity loop is

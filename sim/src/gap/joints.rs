@@ -378,7 +378,8 @@ pub fn analyse_with_progress(
     Ok(again)
 }
 
-/// A joint's own dead time is a finding when it departs from the robot's by this much, s.
+/// A joint's own dead time is a finding when it is longer than the robot's by this much, s; the
+/// robot's is calibrated again when its median moves by as much.
 const DELAY_DEPARTS_S: f64 = 0.004;
 
 /// The robot's dead time as calibration would find it with the effects `a` found: the median of
@@ -1350,7 +1351,15 @@ fn not_departing(
     opts: &GapOptions,
 ) -> Option<&'static str> {
     match eff {
-        // a joint-specific dead time is a finding only when it departs from the robot's
+        // a joint-specific dead time is a finding only when it is longer than the robot's: every
+        // command reaches its motor through the robot's own dead time, and a worn or slow joint
+        // adds to that. A shorter one is a lag that the chain model fits badly (a slow start
+        // traded for an early one), not a missing effect
+        Effect::Delay
+            if own_delay.is_some_and(|d| main_param(params, eff) <= d - DELAY_DEPARTS_S) =>
+        {
+            Some("shorter than the robot's dead time (no command acts before it arrives)")
+        }
         Effect::Delay
             if own_delay.is_some_and(|d| (main_param(params, eff) - d).abs() < DELAY_DEPARTS_S) =>
         {
@@ -2266,11 +2275,18 @@ mod tests {
         let one = [("v_pos_rad_s", 1.5), ("v_neg_rad_s", 5.5)];
         assert!(not_departing(Effect::VelocityLimit, &same, None, &o).is_some());
         assert!(not_departing(Effect::VelocityLimit, &one, None, &o).is_none());
-        // a dead time is a finding only 4 ms or more from the joint's own
+        // a dead time is a finding only 4 ms or more longer than the joint's own
         let d = [("delay_s", 0.033)];
         assert!(not_departing(Effect::Delay, &d, Some(0.030), &o).is_some());
         assert!(not_departing(Effect::Delay, &d, Some(0.025), &o).is_none());
         assert!(not_departing(Effect::Delay, &d, None, &o).is_none());
+        // and 4 ms or more shorter is no finding either: a command cannot act before it arrives
+        let shorter = not_departing(Effect::Delay, &d, Some(0.040), &o);
+        assert!(
+            shorter.is_some_and(|w| w.starts_with("shorter")),
+            "{shorter:?}"
+        );
+        assert!(not_departing(Effect::Delay, &d, Some(0.036), &o).is_some());
         // a NaN from a failed fit fails every test it reaches
         assert_eq!(why_not(None, f64::NAN, f64::NAN, f64::NAN, &o).len(), 3);
         // an offset smaller than the smallest gain cannot be one
