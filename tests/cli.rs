@@ -363,6 +363,7 @@ fn gap_demo_writes_report_json_a_loadable_model_and_every_candidates_verdict() {
         "parameter too small",
         "the same both ways",
         "within 4 ms of",
+        "shorter than the robot's dead time",
         "given up:",
         "no better in training",
         "at the noise floor",
