@@ -659,9 +659,9 @@ fn a_one_sided_limit_on_the_servos_target_is_recovered_within_20_percent_with_th
 fn a_dead_time_shorter_than_the_robots_is_no_finding_where_a_freed_v_max_trades_against_it() {
     // the simulator's set 25 of seed 3 (as `gap --benchmark-case 25 --seed 3`): a hip pitch
     // limited to 2.10 rad/s one way (13 rad/s the other) on its servo's target, and the ankle
-    // pitch below it 10 ms beyond the robot's dead time. Once the hip's limit is in, with its V_max free, a dead time
-    // of the hip's own fits 21.5 ms, shorter than the robot's 33.9 ms: the lag's start traded
-    // against its speed. On its second look, before the rule, it was named at 28.1 ms. No
+    // pitch below it 10 ms beyond the robot's dead time. Once the hip's limit is in, with its
+    // V_max free, a dead time of the hip's own fits 21.5 ms, shorter than the robot's 33.9 ms:
+    // the lag's start traded against its speed. On its second look, before the rule, it was named at 28.1 ms. No
     // command acts before it arrives, so a dead time shorter than the robot's must be turned
     // down as such, and the set named exactly right.
     use nao_kick_sim::gap::fit::Effect;

@@ -543,8 +543,8 @@ fn fit_with(
         scale.extend([0.5, 0.5]);
         if !in_servo {
             // on the target the lag keeps a V_max of its own, which calibration fitted as one
-            // symmetric value between the joint's slow side and its fast one: free, from no
-            // lower than the limit's faster side
+            // symmetric value between the joint's slow side and its fast one: free, started
+            // no lower than the limit's faster side
             x0.push(start.motor.v_max_rad_s.max(vp.max(vn)).ln());
             scale.push(0.5);
         }

@@ -1648,7 +1648,7 @@ fn search_joint(
                 }
                 None => fit(&current, disc, &d.train, spec, fit_seed),
             };
-            // a joint-specific dead time is a finding only when it departs from the robot's
+            // (a joint-specific dead time is a finding only when longer than the robot's)
             let params = eff.params_of(&m1);
             let (t1, _) = sse(&m1, disc, &d.test);
             let k_extra = eff.extra_params_in(&m1) as f64;
