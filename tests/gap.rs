@@ -800,3 +800,33 @@ fn joints_with_hidden_effects_on_half_the_robot_do_not_drag_its_dead_time_off() 
         sc.found
     );
 }
+
+#[test]
+fn a_symmetric_speed_limit_the_readings_hit_is_calibrated_as_v_max_not_named_as_a_velocity_limit() {
+    // the independent generator's effect-free set 6 of seed 1, with doublets: its knee's
+    // velocity reference is clamped at 6.6 rad/s both ways, which the steps reach. Calibration
+    // started V_max from the model's 38.8 rad/s alone, where the cost is flat, and left it at
+    // 53 rad/s; the search then named a one-sided velocity limit on the knee, which its final
+    // refit turned into a symmetric one. Calibration must now find the knee's V_max within a
+    // factor 2 of the clamp (the lag's V_max caps the motor's speed, the generator clamps a
+    // velocity loop's reference: different structures, so no closer), and nothing may be named.
+    use nao_kick_sim::gap::bench::inspect_case_with_progress;
+    use nao_kick_sim::gap::synth::Excitation;
+    let (_, a, sc) = inspect_case_with_progress(
+        &WorldConfig::embedded(),
+        Source::Independent,
+        Excitation::Doublets,
+        6,
+        true,
+        1,
+        &GapOptions::default(),
+        &|_| {},
+    )
+    .unwrap();
+    let v = a.report.calibration.joints["LKneePitch"].v_max_rad_s;
+    assert!(
+        (3.3..13.2).contains(&v),
+        "knee's calibrated V_max {v} rad/s"
+    );
+    assert!(sc.found.is_empty(), "found {:?}", sc.found);
+}

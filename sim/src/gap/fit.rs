@@ -420,7 +420,28 @@ fn fit_placed(
                 best = Some(r);
             }
         }
-        return best.expect("three starts");
+        let best = best.expect("three starts");
+        // A V_max above every speed the readings reach leaves the cost flat, so a fit started
+        // there cannot come down to a limit the joint does hit (a symmetric limit is the lag's
+        // V_max, which calibration sets). One more start just above the fastest recorded speed,
+        // kept only when it lowers the training BIC as a finding must (the same parameters, so
+        // n_eff·ln of the SSE ratio below −10).
+        let v0 = 1.2 * fastest_recorded_speed(disc, segs);
+        let limited = start
+            .effects
+            .velocity_limit
+            .as_ref()
+            .is_some_and(|v| v.enabled);
+        if !limited && v0 > FROZEN_V_RAD_S && v0 < best.0.motor.v_max_rad_s {
+            let mut m = start.clone();
+            m.motor.v_max_rad_s = v0;
+            let r = fit_with(&m, disc, segs, spec, seed ^ (4 << 12), 400, false);
+            let n_eff = effective_n(&best.0, disc, segs);
+            if n_eff * (r.1.max(1e-300) / best.1.max(1e-300)).ln() < -super::BIC_THRESHOLD {
+                return r;
+            }
+        }
+        return best;
     }
     if spec.effect == Some(Effect::VelocityLimit) && !base_has(&start, spec.effect) {
         // on the target or in the servo, from the same start and seed
@@ -734,6 +755,23 @@ pub fn lag1_autocorrelation(r: &[Vec<f64>]) -> f64 {
     }
 }
 
+/// The effective number of independent samples in `m`'s residuals on `segs`: the count shrunk
+/// by their lag-1 autocorrelation ρ, n·(1 − ρ)/(1 + ρ), no fewer than 20 (or n). The BIC tests
+/// weigh an SSE ratio by it.
+pub fn effective_n(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> f64 {
+    let rho = lag1_autocorrelation(&residuals(m, disc, segs));
+    let n = sse(m, disc, segs).1 as f64;
+    (n * (1.0 - rho) / (1.0 + rho)).clamp(20.0_f64.min(n), n)
+}
+
+/// The fastest speed the readings of `segs` show between two ticks, either way, rad/s.
+fn fastest_recorded_speed(disc: &Discretisation, segs: &[Segment]) -> f64 {
+    segs.iter()
+        .flat_map(|s| s.measured.windows(2))
+        .map(|w| ((w[1] - w[0]) / disc.control_dt).abs())
+        .fold(0.0, f64::max)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -850,6 +888,37 @@ mod tests {
         assert_eq!(s, best.1);
         // the right placement recovers the width (5 %: CMA-ES's stopping rule on noiseless data)
         assert!((after.2 / 0.03 - 1.0).abs() < 0.05, "width {}", after.2);
+    }
+
+    #[test]
+    fn calibration_finds_a_symmetric_v_max_the_readings_hit_from_a_model_far_above_it() {
+        // the knee's shipped V_max is 38.8 rad/s; the truth's lag is capped at 1.5 rad/s, which
+        // every 0.2 rad step of the segments reaches. From 38.8 the cost is flat for a long way
+        // down, so a fit started there alone stays far above; calibration's start just above the
+        // fastest recorded speed finds it (5 %: CMA-ES's stopping rule on noiseless data)
+        let disc = Discretisation::default();
+        let base = JointModel::plain(default_motor_params()[&Joint::LKneePitch]);
+        let mut truth = base.clone();
+        truth.motor.v_max_rad_s = 1.5;
+        let segs = segments(&truth, 0.0);
+        let (stuck, _) = fit_with(&base, &disc, &segs, FitSpec::MOTOR, 3, 400, false);
+        assert!(stuck.motor.v_max_rad_s > 3.0, "{:?}", stuck.motor);
+        let (m, s) = fit_lag(&base, &disc, &segs, FitSpec::MOTOR, 3);
+        assert!(
+            (m.motor.v_max_rad_s / 1.5 - 1.0).abs() < 0.05,
+            "V_max {}",
+            m.motor.v_max_rad_s
+        );
+        assert!((s - sse(&m, &disc, &segs).0).abs() < 1e-12);
+        // readings that never reach the model's V_max do not get a binding one
+        let free = segments(&base, 0.0);
+        let (m, _) = fit_lag(&base, &disc, &free, FitSpec::MOTOR, 3);
+        let fastest = fastest_recorded_speed(&disc, &free);
+        assert!(
+            m.motor.v_max_rad_s > fastest,
+            "V_max {} against the fastest recorded speed {fastest}",
+            m.motor.v_max_rad_s
+        );
     }
 
     #[test]

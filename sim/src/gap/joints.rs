@@ -2,8 +2,7 @@
 
 use super::features::{features, Features};
 use super::fit::{
-    fit, fit_lag, lag1_autocorrelation, residuals, sse, sse_moving_towards, Effect, FitSpec,
-    Segment,
+    effective_n, fit, fit_lag, residuals, sse, sse_moving_towards, Effect, FitSpec, Segment,
 };
 use super::model::ModelFile;
 use super::{Calibration, Finding, GapOptions, JointCalibration, Report, Rmse};
@@ -1471,12 +1470,6 @@ pub struct CommonDelay {
     pub delta_bic: f64,
     /// Set on this joint.
     pub accepted: bool,
-}
-
-fn effective_n(m: &JointModel, disc: &Discretisation, segs: &[Segment]) -> f64 {
-    let rho = lag1_autocorrelation(&residuals(m, disc, segs));
-    let n = sse(m, disc, segs).1 as f64;
-    (n * (1.0 - rho) / (1.0 + rho)).clamp(20.0_f64.min(n), n)
 }
 
 fn common_delay(

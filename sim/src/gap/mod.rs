@@ -116,6 +116,10 @@ pub struct Report {
     pub model_out: String,
 }
 
+/// How far a finding must lower the training BIC by default ([`GapOptions::bic_threshold`]);
+/// calibration's extra V_max start must lower it as far to be kept.
+pub const BIC_THRESHOLD: f64 = 10.0;
+
 /// Settings of the search.
 #[derive(Clone, Debug)]
 pub struct GapOptions {
@@ -162,7 +166,7 @@ impl Default for GapOptions {
             seed: 1,
             threads: 2,
             max_effects_per_joint: 2,
-            bic_threshold: 10.0,
+            bic_threshold: BIC_THRESHOLD,
             heldout_ratio: 0.7,
             min_gain: 0.08,
             floor: 0.1,
