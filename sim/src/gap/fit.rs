@@ -304,6 +304,43 @@ pub fn fit_lag(
     (m, s)
 }
 
+/// Calibration's [`fit_lag`] of T, D and V_max. A V_max above every speed the readings reach
+/// leaves the cost flat, so a fit started there cannot come down to a cap the joint does hit
+/// both ways (a symmetric limit is the lag's V_max, which calibration sets). So when the model
+/// has no velocity limit, play or friction in force, one more fit starts just above the fastest
+/// recorded speed,
+/// and is kept only when it lowers the training error as a finding must (the same parameters,
+/// so n_eff·ln of the SSE ratio below −[`BIC_THRESHOLD`](super::BIC_THRESHOLD)) without freezing
+/// the lag. Only calibration tries it, and not beside a stick band: a later refit starts from
+/// the calibrated V_max, and beside play a lower V_max traded against the band in training and
+/// lost held out (the play then read as friction; simulator seed 3, set 2).
+pub fn calibrate_lag(
+    base: &JointModel,
+    disc: &Discretisation,
+    segs: &[Segment],
+    seed: u64,
+) -> (JointModel, f64) {
+    let best = fit_lag(base, disc, segs, FitSpec::MOTOR, seed);
+    let v0 = 1.2 * fastest_recorded_speed(disc, segs);
+    let e = &base.effects;
+    let limited = e.velocity_limit.as_ref().is_some_and(|v| v.enabled)
+        || e.backlash.as_ref().is_some_and(|b| b.enabled)
+        || e.coulomb_friction.as_ref().is_some_and(|c| c.enabled);
+    if limited || v0 <= FROZEN_V_RAD_S || v0 >= best.0.motor.v_max_rad_s {
+        return best;
+    }
+    let mut m = base.clone();
+    m.motor.v_max_rad_s = v0;
+    let r = fit_with(&m, disc, segs, FitSpec::MOTOR, seed ^ (4 << 12), 400, false);
+    let n_eff = effective_n(&best.0, disc, segs);
+    let better = n_eff * (r.1.max(1e-300) / best.1.max(1e-300)).ln() < -super::BIC_THRESHOLD;
+    if better && !lag_frozen(&r.0) {
+        r
+    } else {
+        best
+    }
+}
+
 /// Fits `spec`'s free parameters of `base` to `segs`; returns the fitted model and its SSE.
 pub fn fit(
     base: &JointModel,
@@ -420,28 +457,7 @@ fn fit_placed(
                 best = Some(r);
             }
         }
-        let best = best.expect("three starts");
-        // A V_max above every speed the readings reach leaves the cost flat, so a fit started
-        // there cannot come down to a limit the joint does hit (a symmetric limit is the lag's
-        // V_max, which calibration sets). One more start just above the fastest recorded speed,
-        // kept only when it lowers the training BIC as a finding must (the same parameters, so
-        // n_eff·ln of the SSE ratio below −10).
-        let v0 = 1.2 * fastest_recorded_speed(disc, segs);
-        let limited = start
-            .effects
-            .velocity_limit
-            .as_ref()
-            .is_some_and(|v| v.enabled);
-        if !limited && v0 > FROZEN_V_RAD_S && v0 < best.0.motor.v_max_rad_s {
-            let mut m = start.clone();
-            m.motor.v_max_rad_s = v0;
-            let r = fit_with(&m, disc, segs, spec, seed ^ (4 << 12), 400, false);
-            let n_eff = effective_n(&best.0, disc, segs);
-            if n_eff * (r.1.max(1e-300) / best.1.max(1e-300)).ln() < -super::BIC_THRESHOLD {
-                return r;
-            }
-        }
-        return best;
+        return best.expect("three starts");
     }
     if spec.effect == Some(Effect::VelocityLimit) && !base_has(&start, spec.effect) {
         // on the target or in the servo, from the same start and seed
@@ -903,7 +919,7 @@ mod tests {
         let segs = segments(&truth, 0.0);
         let (stuck, _) = fit_with(&base, &disc, &segs, FitSpec::MOTOR, 3, 400, false);
         assert!(stuck.motor.v_max_rad_s > 3.0, "{:?}", stuck.motor);
-        let (m, s) = fit_lag(&base, &disc, &segs, FitSpec::MOTOR, 3);
+        let (m, s) = calibrate_lag(&base, &disc, &segs, 3);
         assert!(
             (m.motor.v_max_rad_s / 1.5 - 1.0).abs() < 0.05,
             "V_max {}",
@@ -912,7 +928,7 @@ mod tests {
         assert!((s - sse(&m, &disc, &segs).0).abs() < 1e-12);
         // readings that never reach the model's V_max do not get a binding one
         let free = segments(&base, 0.0);
-        let (m, _) = fit_lag(&base, &disc, &free, FitSpec::MOTOR, 3);
+        let (m, _) = calibrate_lag(&base, &disc, &free, 3);
         let fastest = fastest_recorded_speed(&disc, &free);
         assert!(
             m.motor.v_max_rad_s > fastest,

@@ -2,7 +2,8 @@
 
 use super::features::{features, Features};
 use super::fit::{
-    effective_n, fit, fit_lag, residuals, sse, sse_moving_towards, Effect, FitSpec, Segment,
+    calibrate_lag, effective_n, fit, fit_lag, residuals, sse, sse_moving_towards, Effect, FitSpec,
+    Segment,
 };
 use super::model::ModelFile;
 use super::{Calibration, Finding, GapOptions, JointCalibration, Report, Rmse};
@@ -479,14 +480,7 @@ fn analyse_at(
                 if has_delay {
                     super::fit::set_delay(&mut m, robot_delay);
                 }
-                fit_lag(
-                    &m,
-                    &disc,
-                    &d.train,
-                    FitSpec::MOTOR,
-                    joint_seed(seed, d.joint, 2),
-                )
-                .0
+                calibrate_lag(&m, &disc, &d.train, joint_seed(seed, d.joint, 2)).0
             })
             .collect();
         (robot_delay, cal)
@@ -1231,7 +1225,8 @@ fn refit_on(
         }
     };
     let mut r = r.clone();
-    r.models[1] = refit(&r.models[1], None, false);
+    // the calibration, as calibration fits it
+    r.models[1] = calibrate_lag(&r.models[1], disc, &d.train, joint_seed(seed, d.joint, 7)).0;
     r.calibrated = pair(&r.models[1], disc, d);
     let mut before = sse(&r.models[1], disc, &d.test).0;
     let mut own_delay = false;

@@ -20,7 +20,7 @@
 //!
 //! The term depends only on the commands, so it is computed for held-out trials the same way.
 
-use super::fit::{fit_lag, FitSpec, Segment};
+use super::fit::{calibrate_lag, Segment};
 use super::joints::JointData;
 use super::model::ModelFile;
 use super::synth::{hung_trial_while, TrueAngles as SynthTrueAngles};
@@ -140,11 +140,10 @@ pub fn calibrate(data: &[JointData], start: &[JointModel], seed: u64) -> Vec<Joi
     data.par_iter()
         .zip(start)
         .map(|(d, m)| {
-            fit_lag(
+            calibrate_lag(
                 m,
                 &disc,
                 &d.train,
-                FitSpec::MOTOR,
                 seed ^ ((d.joint.index() as u64) << 40) ^ 0x6D62,
             )
             .0
