@@ -907,7 +907,8 @@ mod tests {
     }
 
     #[test]
-    fn calibration_finds_a_symmetric_v_max_the_readings_hit_from_a_model_far_above_it() {
+    fn calibration_finds_a_symmetric_v_max_the_readings_hit_from_a_model_far_above_it_but_not_beside_play(
+    ) {
         // the knee's shipped V_max is 38.8 rad/s; the truth's lag is capped at 1.5 rad/s, which
         // every 0.2 rad step of the segments reaches. From 38.8 the cost is flat for a long way
         // down, so a fit started there alone stays far above; calibration's start just above the
@@ -926,6 +927,18 @@ mod tests {
             m.motor.v_max_rad_s
         );
         assert!((s - sse(&m, &disc, &segs).0).abs() < 1e-12);
+        // beside play the start is not tried (a lower V_max can trade against the band): the
+        // calibration is the plain lag fit, bit for bit
+        let mut played = base.clone();
+        played.effects.backlash = Some(crate::effects::Backlash {
+            enabled: true,
+            width_rad: 0.02,
+            after_motor: false,
+        });
+        let plain = fit_lag(&played, &disc, &segs, FitSpec::MOTOR, 3);
+        let cal = calibrate_lag(&played, &disc, &segs, 3);
+        assert_eq!(plain.1.to_bits(), cal.1.to_bits());
+        assert!(cal.0.motor.v_max_rad_s > 3.0, "{:?}", cal.0.motor);
         // readings that never reach the model's V_max do not get a binding one
         let free = segments(&base, 0.0);
         let (m, _) = calibrate_lag(&base, &disc, &free, 3);
