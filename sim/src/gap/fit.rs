@@ -309,9 +309,13 @@ pub fn fit_lag(
 /// both ways (a symmetric limit is the lag's V_max, which calibration sets). So when the model
 /// has no velocity limit, play or friction in force, one more fit starts just above the fastest
 /// recorded speed,
-/// and is kept only when it lowers the training error as a finding must (the same parameters,
-/// so n_eff·ln of the SSE ratio below −[`BIC_THRESHOLD`](super::BIC_THRESHOLD)) without freezing
-/// the lag. Only calibration tries it, and not beside a stick band: a later refit starts from
+/// and is kept only when it lowers the training error as a finding must lower its errors (the
+/// same parameters, so n_eff·ln of the SSE ratio below −[`BIC_THRESHOLD`](super::BIC_THRESHOLD),
+/// and the RMSE to at most [`HELDOUT_RATIO`](super::HELDOUT_RATIO) of the first fit's) without
+/// freezing the lag. A cap the readings hit cuts it far more (to 0.40 on a knee capped at
+/// 6.6 rad/s); a lower V_max that stands in for a hidden effect cuts little (0.985 beside an
+/// ankle's 6.5 ms of extra dead time on simulator seed 4's set 0, whose dead time then came out
+/// 10 % off, against 2 % without the start). Only calibration tries it, and not beside a stick band: a later refit starts from
 /// the calibrated V_max, and beside play a lower V_max traded against the band in training and
 /// lost held out (the play then read as friction; simulator seed 3, set 2).
 pub fn calibrate_lag(
@@ -333,7 +337,8 @@ pub fn calibrate_lag(
     m.motor.v_max_rad_s = v0;
     let r = fit_with(&m, disc, segs, FitSpec::MOTOR, seed ^ (4 << 12), 400, false);
     let n_eff = effective_n(&best.0, disc, segs);
-    let better = n_eff * (r.1.max(1e-300) / best.1.max(1e-300)).ln() < -super::BIC_THRESHOLD;
+    let ratio = r.1.max(1e-300) / best.1.max(1e-300);
+    let better = n_eff * ratio.ln() < -super::BIC_THRESHOLD && ratio.sqrt() <= super::HELDOUT_RATIO;
     if better && !lag_frozen(&r.0) {
         r
     } else {

@@ -120,6 +120,9 @@ pub struct Report {
 /// calibration's extra V_max start must lower it as far to be kept.
 pub const BIC_THRESHOLD: f64 = 10.0;
 
+/// The held-out RMSE ratio an effect must reach (`GapOptions::heldout_ratio`'s default).
+pub const HELDOUT_RATIO: f64 = 0.7;
+
 /// Settings of the search.
 #[derive(Clone, Debug)]
 pub struct GapOptions {
@@ -167,7 +170,7 @@ impl Default for GapOptions {
             threads: 2,
             max_effects_per_joint: 2,
             bic_threshold: BIC_THRESHOLD,
-            heldout_ratio: 0.7,
+            heldout_ratio: HELDOUT_RATIO,
             min_gain: 0.08,
             floor: 0.1,
             multibody: true,
