@@ -307,17 +307,15 @@ pub fn fit_lag(
 /// Calibration's [`fit_lag`] of T, D and V_max. A V_max above every speed the readings reach
 /// leaves the cost flat, so a fit started there cannot come down to a cap the joint does hit
 /// both ways (a symmetric limit is the lag's V_max, which calibration sets). So when the model
-/// has no velocity limit, play or friction in force, one more fit starts just above the fastest
-/// recorded speed,
-/// and is kept only when it lowers the training error as a finding must lower its errors (the
-/// same parameters, so n_eff·ln of the SSE ratio below −[`BIC_THRESHOLD`](super::BIC_THRESHOLD),
-/// and the RMSE to at most [`HELDOUT_RATIO`](super::HELDOUT_RATIO) of the first fit's) without
-/// freezing the lag. A cap the readings hit cuts it far more (to 0.40 on a knee capped at
-/// 6.6 rad/s); a lower V_max that stands in for a hidden effect cuts little (0.985 beside an
-/// ankle's 6.5 ms of extra dead time on simulator seed 4's set 0, whose dead time then came out
-/// 10 % off, against 2 % without the start). Only calibration tries it, and not beside a stick band: a later refit starts from
-/// the calibrated V_max, and beside play a lower V_max traded against the band in training and
-/// lost held out (the play then read as friction; simulator seed 3, set 2).
+/// has no velocity limit, play or friction in force, one more fit starts at 1.2 × the fastest
+/// recorded speed. It is kept only when it lowers the training error as a finding must: n_eff ·
+/// ln of the SSE ratio below −[`BIC_THRESHOLD`](super::BIC_THRESHOLD) (the same parameters),
+/// the RMSE to at most [`HELDOUT_RATIO`](super::HELDOUT_RATIO) of the first fit's, and the lag
+/// not frozen. A cap the readings hit cuts the RMSE far more (to 0.40 on a knee capped at
+/// 6.6 rad/s) than a lower V_max standing in for a hidden effect (0.985 beside an ankle's extra
+/// 6.5 ms of dead time, simulator seed 4 set 0). Later refits start from the calibrated V_max,
+/// so only calibration tries it; beside play a lower V_max traded against the band in training
+/// and lost held out (simulator seed 3 set 2, play then read as friction).
 pub fn calibrate_lag(
     base: &JointModel,
     disc: &Discretisation,
