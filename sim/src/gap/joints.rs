@@ -1847,6 +1847,25 @@ fn main_param(p: &[(&'static str, f64)], eff: Effect) -> f64 {
     }
 }
 
+/// Whether two joints' fits of effect `eff` are one finding: their main parameters within 15 %
+/// of each other and of one sign. A gain is compared by its departure k − 1, as the scorer
+/// compares gains: k = 0.92 and k = 1.003 are within 15 % as ratios but depart opposite ways, and
+/// their median would be right for neither joint. A velocity limit must also limit the same side,
+/// or the median of each side would mix a slow side with a fast one.
+fn one_finding(eff: Effect, p: &[(&'static str, f64)], q: &[(&'static str, f64)]) -> bool {
+    let (v, w) = match eff {
+        Effect::Gain => (main_param(p, eff) - 1.0, main_param(q, eff) - 1.0),
+        _ => (main_param(p, eff), main_param(q, eff)),
+    };
+    let same_side = match eff {
+        Effect::VelocityLimit => (p[0].1 < p[1].1) == (q[0].1 < q[1].1),
+        _ => true,
+    };
+    same_side
+        && (v - w).abs() <= 0.15 * v.abs().max(w.abs())
+        && (v.signum() == w.signum() || v == 0.0)
+}
+
 fn assemble(
     model: &ModelFile,
     raw: &[JointData],
@@ -1864,13 +1883,10 @@ fn assemble(
     let mut groups: Vec<Group> = vec![];
     for (ji, r) in results.iter().enumerate() {
         for (si, s) in r.steps.iter().enumerate() {
-            let v = main_param(&s.params, s.effect);
             let g = groups.iter_mut().find(|g| {
                 g.effect == s.effect && {
                     let (gj, gs) = g.members[0];
-                    let w = main_param(&results[gj].steps[gs].params, s.effect);
-                    ((v - w).abs() <= 0.15 * v.abs().max(w.abs()))
-                        && (v.signum() == w.signum() || v == 0.0)
+                    one_finding(s.effect, &s.params, &results[gj].steps[gs].params)
                 }
             });
             match g {
@@ -2218,6 +2234,34 @@ mod tests {
         // 0.2° apart with 0.05° errors: the data do tell them apart, and the note says no more
         let far = alike_note(0.2, 0.05, 0.06);
         assert!(!far.contains("scatter") && far.contains("0.200°"), "{far}");
+    }
+
+    #[test]
+    fn gains_are_one_finding_by_their_departure_from_one_and_limits_only_on_the_same_side() {
+        let k = |v: f64| vec![("k", v)];
+        // independent seed 1's set 11: a hidden gain of 0.915 on an ankle roll and a sag-sized
+        // k of 1.003 on a knee are 8 % apart as ratios, but depart opposite ways
+        assert!(!one_finding(Effect::Gain, &k(0.9238), &k(1.0034)));
+        // departures of −0.08 and −0.07 are within 15 % of each other; −0.08 and −0.10 are not
+        assert!(one_finding(Effect::Gain, &k(0.92), &k(0.93)));
+        assert!(!one_finding(Effect::Gain, &k(0.92), &k(0.90)));
+        // other effects compare their parameter itself, and of one sign
+        let o = |v: f64| vec![("offset_rad", v)];
+        assert!(one_finding(Effect::SensorOffset, &o(0.020), &o(0.022)));
+        assert!(!one_finding(Effect::SensorOffset, &o(0.020), &o(-0.020)));
+        assert!(!one_finding(Effect::SensorOffset, &o(0.020), &o(0.025)));
+        // a limit slow upwards and one slow downwards at the same speed are two findings
+        let v = |p: f64, n: f64| vec![("v_pos_rad_s", p), ("v_neg_rad_s", n)];
+        assert!(one_finding(
+            Effect::VelocityLimit,
+            &v(1.5, 9.0),
+            &v(1.6, 7.0)
+        ));
+        assert!(!one_finding(
+            Effect::VelocityLimit,
+            &v(1.5, 9.0),
+            &v(9.0, 1.5)
+        ));
     }
 
     #[test]
