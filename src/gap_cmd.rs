@@ -958,7 +958,7 @@ fn totals(scores: &[(bool, CaseScore)]) -> Totals {
         for m in bench::misses(sc) {
             match bench::look_alike_for(sc, &m) {
                 Some(bench::LookAlike::StickBand) => t.stick_bands += 1,
-                Some(bench::LookAlike::LoadSag) => t.load_sags += 1,
+                Some(bench::LookAlike::LoadSag | bench::LookAlike::LoadSagGain) => t.load_sags += 1,
                 None => {}
             }
         }
@@ -1332,7 +1332,7 @@ fn benchmark(
     if t.stick_bands + t.load_sags > 0 {
         let _ = writeln!(
             md,
-            "\nLook-alikes (checked against the truth by the scorer, not by the workflow): {} joint{} with play named as dry friction or the other way, the stick band's width within 20 %; {} joint{} with a `sensor_offset` where none was hidden that is the generator's own load sag within 20 %. They stay misses above. Counted as right, {}/{} data sets with effects would be exactly right, and {}/{} effect-free data sets would have a finding.",
+            "\nLook-alikes (checked against the truth by the scorer, not by the workflow): {} joint{} with play named as dry friction or the other way, the stick band's width within 20 %; {} joint{} with a `sensor_offset` where none was hidden (or a `gain`, read as the offset it gives at the joint's mean command) that is the generator's own load sag within 20 %. They stay misses above. Counted as right, {}/{} data sets with effects would be exactly right, and {}/{} effect-free data sets would have a finding.",
             t.stick_bands,
             if t.stick_bands == 1 { "" } else { "s" },
             t.load_sags,

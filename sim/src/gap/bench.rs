@@ -50,6 +50,10 @@ pub enum LookAlike {
     /// A `sensor_offset` on a joint where none was hidden, within 20 % of the reading offset
     /// that the independent generator's own load term gives at that joint's commands.
     LoadSag,
+    /// A `gain` on a joint where none was hidden whose reading offset at that joint's commands,
+    /// (k − 1) times their mean, is within 20 % of the load's (the gain scales about the joint's
+    /// zero, so on a knee held near 0.8 rad a k of 1.003 reads as a 0.14° offset).
+    LoadSagGain,
 }
 
 impl LookAlike {
@@ -63,6 +67,10 @@ impl LookAlike {
             (LookAlike::LoadSag, Miss::Spurious { effect, .. } | Miss::Extra { effect, .. }) => {
                 effect == "sensor_offset"
             }
+            (
+                LookAlike::LoadSagGain,
+                Miss::Spurious { effect, .. } | Miss::Extra { effect, .. },
+            ) => effect == "gain",
             _ => false,
         }
     }
@@ -144,8 +152,29 @@ pub fn load_sag_offset(plants: &[Plant], rec: &Recording, j: Joint) -> Option<f6
     (n > 0).then(|| s / n as f64)
 }
 
-/// The joints where a `sensor_offset` was named though none was hidden there, and it is the
-/// generator's own load sag within 20 %.
+/// The mean of joint `j`'s recorded commands, rad (None when it is not recorded).
+fn mean_command(rec: &Recording, j: Joint) -> Option<f64> {
+    let (mut s, mut n) = (0.0, 0usize);
+    for series in rec.trials.iter().filter_map(|tr| tr.joints.get(&j)) {
+        s += series.command.iter().sum::<f64>();
+        n += series.command.len();
+    }
+    (n > 0).then(|| s / n as f64)
+}
+
+/// The reading offset a fitted `sensor_offset` or `gain` gives where the joint holds commands
+/// whose mean is `mean_u`: the offset itself, or (k − 1)·ū.
+fn offset_at_commands(eff: Effect, params: &[(&'static str, f64)], mean_u: f64) -> Option<f64> {
+    match eff {
+        Effect::SensorOffset => param(params, "offset_rad"),
+        Effect::Gain => param(params, "k").map(|k| (k - 1.0) * mean_u),
+        _ => None,
+    }
+}
+
+/// The joints where a `sensor_offset` or a `gain` was named though none of its kind was hidden
+/// there, and the offset it gives at the joint's commands is the generator's own load sag within
+/// 20 %.
 fn load_sag_offsets(
     hidden: &[HiddenEffect],
     a: &Analysis,
@@ -154,23 +183,31 @@ fn load_sag_offsets(
 ) -> Vec<(LookAlike, String)> {
     let mut out = vec![];
     for jr in &a.joints {
-        if hidden
-            .iter()
-            .any(|h| h.joint == jr.joint && h.effect == Effect::SensorOffset)
-        {
-            continue;
-        }
-        let Some(found) = jr
-            .steps
-            .iter()
-            .find(|s| s.effect == Effect::SensorOffset)
-            .and_then(|s| param(&s.params, "offset_rad"))
-        else {
+        let (Some(sag), Some(mean_u)) = (
+            load_sag_offset(plants, rec, jr.joint),
+            mean_command(rec, jr.joint),
+        ) else {
             continue;
         };
-        if let Some(sag) = load_sag_offset(plants, rec, jr.joint) {
-            if sag != 0.0 && (found - sag).abs() <= 0.2 * sag.abs() {
-                out.push((LookAlike::LoadSag, jr.joint.name().to_string()));
+        for (eff, kind) in [
+            (Effect::SensorOffset, LookAlike::LoadSag),
+            (Effect::Gain, LookAlike::LoadSagGain),
+        ] {
+            if hidden
+                .iter()
+                .any(|h| h.joint == jr.joint && h.effect == eff)
+            {
+                continue;
+            }
+            let found = jr
+                .steps
+                .iter()
+                .find(|s| s.effect == eff)
+                .and_then(|s| offset_at_commands(eff, &s.params, mean_u));
+            if let Some(found) = found {
+                if sag != 0.0 && (found - sag).abs() <= 0.2 * sag.abs() {
+                    out.push((kind, jr.joint.name().to_string()));
+                }
             }
         }
     }
@@ -796,6 +833,12 @@ mod tests {
         let mut gain = answer(vec![], &[("gain", &["LHipRoll"])]);
         gain.look_alikes = vec![(LookAlike::LoadSag, "LHipRoll".into())];
         assert!(!right_but_for_look_alikes(&gain));
+        // a gain that reads as the sag is marked as such, and that mark covers no offset
+        gain.look_alikes = vec![(LookAlike::LoadSagGain, "LHipRoll".into())];
+        assert!(right_but_for_look_alikes(&gain));
+        let mut offset = answer(vec![], &[("sensor_offset", &["LHipRoll"])]);
+        offset.look_alikes = vec![(LookAlike::LoadSagGain, "LHipRoll".into())];
+        assert!(!right_but_for_look_alikes(&offset));
         // an offset beside a hidden effect that was named, or where nothing was hidden
         let mut beside = answer(
             vec![hidden(Effect::Gain, Joint::LHipRoll)],
@@ -813,6 +856,39 @@ mod tests {
         );
         missed.look_alikes = vec![(LookAlike::LoadSag, "LHipRoll".into())];
         assert!(!right_but_for_look_alikes(&missed));
+    }
+
+    #[test]
+    fn a_fitted_gain_reads_as_the_offset_it_gives_at_the_joints_mean_command() {
+        // independent seed 1's set 11: k = 1.0034 on a knee held about 0.8 rad reads as
+        // 2.7 mrad (0.16°), the size of the generator's load sag there
+        let g = offset_at_commands(Effect::Gain, &[("k", 1.0034)], 0.8).unwrap();
+        assert!((g - 0.0034 * 0.8).abs() < 1e-12, "{g}");
+        // a hip roll's gain about a zero centre reads as no offset at all
+        assert_eq!(
+            offset_at_commands(Effect::Gain, &[("k", 0.92)], 0.0),
+            Some(0.0)
+        );
+        assert_eq!(
+            offset_at_commands(Effect::SensorOffset, &[("offset_rad", -0.002)], 0.8),
+            Some(-0.002)
+        );
+        assert_eq!(
+            offset_at_commands(Effect::Backlash, &[("width_rad", 0.02)], 0.8),
+            None
+        );
+        let case = independent_case_at(0, true, 1);
+        let rec = record_independent(&case);
+        let j = case.plants[0].joint;
+        let (mut s, mut n) = (0.0, 0.0);
+        for tr in &rec.trials {
+            for u in &tr.joints[&j].command {
+                s += u;
+                n += 1.0;
+            }
+        }
+        assert!((mean_command(&rec, j).unwrap() - s / n).abs() < 1e-12);
+        assert_eq!(mean_command(&rec, Joint::HeadYaw), None);
     }
 
     #[test]
