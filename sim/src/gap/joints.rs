@@ -625,7 +625,8 @@ fn analyse_at(
                 })
                 .collect();
             // a second-look candidate's parameter and the term it is replayed with depend on
-            // each other: replay again while the refit moves the parameter by more than 5 %
+            // each other: replay again while the refit moves the parameter (a gain's k − 1) by
+            // more than 5 %
             let mut pass = 0;
             let (d, rep) = loop {
                 progress(&format!(
@@ -659,9 +660,11 @@ fn analyse_at(
                         },
                         joint_seed(seed, r.joint, 5),
                     );
-                    let p0 = main_param(&look.effect.params_of(&look.model), look.effect);
-                    let p1 = main_param(&look.effect.params_of(&m1), look.effect);
-                    moved |= (p0 - p1).abs() > 0.05 * p0.abs().max(p1.abs());
+                    let (q0, q1) = (
+                        look.effect.params_of(&look.model),
+                        look.effect.params_of(&m1),
+                    );
+                    moved |= moved_by_more_than(0.05, &q0, &q1, look.effect);
                     look.model = m1;
                 }
                 if !moved {
@@ -1847,16 +1850,35 @@ fn main_param(p: &[(&'static str, f64)], eff: Effect) -> f64 {
     }
 }
 
+/// How far an effect of `eff` with parameters `p` departs from none: its main parameter, but for
+/// a gain, which departs by k − 1 (k = 1 is no gain). Relative changes of a fit are measured
+/// against this: a gain of 1.02 that moves to 1.03 has moved by half, not by 1 %.
+fn departure(p: &[(&'static str, f64)], eff: Effect) -> f64 {
+    match eff {
+        Effect::Gain => main_param(p, eff) - 1.0,
+        _ => main_param(p, eff),
+    }
+}
+
+/// Whether a refit of an effect of `eff` from parameters `p` to `q` moved it by more than
+/// `frac` of its size (the larger of the two departures).
+fn moved_by_more_than(
+    frac: f64,
+    p: &[(&'static str, f64)],
+    q: &[(&'static str, f64)],
+    eff: Effect,
+) -> bool {
+    let (v, w) = (departure(p, eff), departure(q, eff));
+    (v - w).abs() > frac * v.abs().max(w.abs())
+}
+
 /// Whether two joints' fits of effect `eff` are one finding: their main parameters within 15 %
 /// of each other and of one sign. A gain is compared by its departure k − 1, as the scorer
 /// compares gains: k = 0.92 and k = 1.003 are within 15 % as ratios but depart opposite ways, and
 /// their median would be right for neither joint. A velocity limit must also limit the same side,
 /// or the median of each side would mix a slow side with a fast one.
 fn one_finding(eff: Effect, p: &[(&'static str, f64)], q: &[(&'static str, f64)]) -> bool {
-    let (v, w) = match eff {
-        Effect::Gain => (main_param(p, eff) - 1.0, main_param(q, eff) - 1.0),
-        _ => (main_param(p, eff), main_param(q, eff)),
-    };
+    let (v, w) = (departure(p, eff), departure(q, eff));
     let same_side = match eff {
         Effect::VelocityLimit => (p[0].1 < p[1].1) == (q[0].1 < q[1].1),
         _ => true,
@@ -1997,9 +2019,7 @@ fn assemble(
             },
             match &st.found_params {
                 // the parameters refitted with the final term moved
-                Some(p0)
-                    if (main_param(p0, st.effect) - main_param(&st.params, st.effect)).abs()
-                        > 0.01 * main_param(&st.params, st.effect).abs() =>
+                Some(p0) if moved_by_more_than(0.01, p0, &st.params, st.effect) =>
                 {
                     format!(
                         "; refitted with the final multibody term, from {} as the search fitted it",
@@ -2234,6 +2254,49 @@ mod tests {
         // 0.2° apart with 0.05° errors: the data do tell them apart, and the note says no more
         let far = alike_note(0.2, 0.05, 0.06);
         assert!(!far.contains("scatter") && far.contains("0.200°"), "{far}");
+    }
+
+    #[test]
+    fn a_refit_gain_has_moved_by_the_share_of_its_departure_from_one() {
+        let k = |v: f64| vec![("k", v)];
+        // independent seed 1's set 1: a knee's k of 1.00283 refitted at 1.00301 on the robot
+        // with it has moved by 6 % of its departure, though by 0.02 % of k
+        assert!(moved_by_more_than(
+            0.05,
+            &k(1.00283),
+            &k(1.00301),
+            Effect::Gain
+        ));
+        assert!(!moved_by_more_than(
+            0.05,
+            &k(1.00301),
+            &k(1.00305),
+            Effect::Gain
+        ));
+        assert!(moved_by_more_than(0.05, &k(0.92), &k(0.90), Effect::Gain));
+        assert!(!moved_by_more_than(0.05, &k(0.92), &k(0.921), Effect::Gain));
+        // other effects move by a share of their parameter
+        let w = |v: f64| vec![("width_rad", v)];
+        assert!(moved_by_more_than(
+            0.05,
+            &w(0.020),
+            &w(0.022),
+            Effect::Backlash
+        ));
+        assert!(!moved_by_more_than(
+            0.05,
+            &w(0.020),
+            &w(0.0205),
+            Effect::Backlash
+        ));
+        // a velocity limit by its limited side
+        let v = |p: f64, n: f64| vec![("v_pos_rad_s", p), ("v_neg_rad_s", n)];
+        assert!(!moved_by_more_than(
+            0.05,
+            &v(1.50, 9.0),
+            &v(1.52, 6.0),
+            Effect::VelocityLimit
+        ));
     }
 
     #[test]
