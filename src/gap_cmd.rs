@@ -1053,6 +1053,11 @@ fn case_path(dir: &Path, index: usize, effect_free: bool) -> PathBuf {
     ))
 }
 
+/// Where a benchmark data set's `report.json` goes, beside its score.
+fn report_path(dir: &Path, index: usize, effect_free: bool) -> PathBuf {
+    case_path(dir, index, effect_free).with_extension("report.json")
+}
+
 fn source_key(source: bench::Source) -> &'static str {
     match source {
         bench::Source::Simulator => "simulator",
@@ -1200,7 +1205,7 @@ fn benchmark(
                 sc
             }
             None => {
-                let (_, _, sc) = bench::inspect_case_with_progress(
+                let (_, analysis, sc) = bench::inspect_case_with_progress(
                     cfg,
                     source,
                     excitation,
@@ -1210,6 +1215,12 @@ fn benchmark(
                     opts,
                     &|_| {},
                 )?;
+                // the data set's whole report (its findings with their evidence) beside its
+                // score, written first: a score on disk always has its report
+                let report = report_path(&cases_dir, idx, free);
+                let text = serde_json::to_string_pretty(&analysis.report)? + "\n";
+                write_atomic(&report, text.as_bytes())
+                    .with_context(|| format!("writing {}", report.display()))?;
                 save_case(&path, source, opts.seed, &fingerprint, free, &sc)?;
                 sc
             }

@@ -549,6 +549,21 @@ fn gap_benchmark_resume_runs_only_the_data_sets_not_yet_scored_and_gives_the_sam
     let whole = read_json(&out.join("benchmark.json"));
     let cases = out.join("cases");
     assert!(cases.join("00.json").is_file() && cases.join("effect-free-00.json").is_file());
+    // each data set's whole report lies beside its score, in report.json's shape, and names
+    // what the score says was found
+    for name in ["00", "effect-free-00"] {
+        let r = read_json(&cases.join(format!("{name}.report.json")));
+        assert_eq!(r["channel"], "joints", "{name}");
+        assert!(r["final"]["heldout_rmse"].is_number(), "{name}");
+        let named: Vec<serde_json::Value> = r["findings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| serde_json::json!([f["effect"], f["joints"]]))
+            .collect();
+        let score = read_json(&cases.join(format!("{name}.json")));
+        assert_eq!(serde_json::Value::Array(named), score["found"], "{name}");
+    }
     // nothing left to run: the same table, times included
     let (again, err) = run(true);
     assert!(err.contains("2 of 2 data sets kept"), "{err}");
