@@ -1216,7 +1216,8 @@ fn benchmark(
                     &|_| {},
                 )?;
                 // the data set's whole report (its findings with their evidence) beside its
-                // score, written first: a score on disk always has its report
+                // score, written first, so that a score this build writes has its report (one
+                // kept by --resume from an older build may have none)
                 let report = report_path(&cases_dir, idx, free);
                 let text = serde_json::to_string_pretty(&analysis.report)? + "\n";
                 write_atomic(&report, text.as_bytes())
