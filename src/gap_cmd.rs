@@ -245,6 +245,9 @@ fn print_summary(r: &Report, out: &Path) {
             f.heldout_rmse_after
         );
     }
+    for (j, why) in &r.calibration.left_out {
+        println!("left out: {j}: {why}");
+    }
     if r.unexplained {
         println!("unexplained residual remains (see report.md)");
     }
@@ -289,7 +292,11 @@ fn findings_md(md: &mut String, r: &Report) {
         );
     }
     if r.unexplained {
-        md.push_str("\n**Unexplained residual**: an error remains that no catalogue effect explains (see the joint table).\n");
+        md.push_str(if r.calibration.left_out.is_empty() {
+            "\n**Unexplained residual**: an error remains that no catalogue effect explains (see the joint table).\n"
+        } else {
+            "\n**Unexplained residual**: joints were left out of the analysis (see \"Joints left out\"), and no catalogue effect speaks for them; a joint of the table whose final error stays far above the others' is unexplained as well.\n"
+        });
     }
 }
 
@@ -312,9 +319,14 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
     let mut md = String::from("# Gap report: joints\n\n");
     let _ = writeln!(
         md,
-        "Model under test: {}. {} joints, {} training and {} held-out trials per joint; analysed in {:.1} s.\n",
+        "Model under test: {}. {} joints{}, {} training and {} held-out trials per joint; analysed in {:.1} s.\n",
         model_in.source,
         an.data.len(),
+        if an.left_out.is_empty() {
+            String::new()
+        } else {
+            format!(" ({} more left out)", an.left_out.len())
+        },
         an.data.first().map_or(0, |d| d.train.len()),
         an.data.first().map_or(0, |d| d.test.len()),
         secs
@@ -357,6 +369,18 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+    }
+    if !an.left_out.is_empty() {
+        md.push_str(
+            "\n## Joints left out\n\nThese joints are in the data but were not analysed: a lag, a \
+             dead time and the catalogue's effects explain readings that follow their commands, \
+             and these do not. Analysed with the others, each would get a lag and play at the \
+             bounds of their ranges and pull the robot-wide dead time. Their models in \
+             model.toml are the input's.\n\n",
+        );
+        for l in &an.left_out {
+            let _ = writeln!(md, "- **{}**: {}", l.joint.name(), l.reason);
+        }
     }
     for j in &an.joints {
         if let Some(rf) = &j.on_robot_final {

@@ -14,6 +14,18 @@ fn failure_stderr(c: &mut Command) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// `nao-kick gap --measured CSV --out OUT`, which must fail: its stderr.
+fn gap_measured_failure(csv: &Path, out: &Path) -> String {
+    failure_stderr(
+        nao_kick()
+            .env("RUST_BACKTRACE", "0")
+            .args(["gap", "--measured"])
+            .arg(csv)
+            .arg("--out")
+            .arg(out),
+    )
+}
+
 fn read_json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
@@ -508,14 +520,7 @@ fn gap_bad_measured_files_get_errors_that_name_the_line() {
         let p = dir.path().join(format!("bad{i}.csv"));
         std::fs::write(&p, text).unwrap();
         let out = dir.path().join(format!("out{i}"));
-        let err = failure_stderr(
-            nao_kick()
-                .env("RUST_BACKTRACE", "0")
-                .args(["gap", "--measured"])
-                .arg(&p)
-                .arg("--out")
-                .arg(&out),
-        );
+        let err = gap_measured_failure(&p, &out);
         assert!(
             err.contains(&format!("bad{i}.csv"))
                 && err.contains(line)
@@ -524,6 +529,39 @@ fn gap_bad_measured_files_get_errors_that_name_the_line() {
         );
         assert!(!out.join("report.json").exists());
     }
+}
+
+/// Data in which no joint can be analysed (one joint's readings stay put, the other's command
+/// never moves) get an error naming each joint and why, and no report.
+#[test]
+fn gap_data_in_which_no_joint_follows_its_commands_get_an_error_naming_each_joint() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut csv = String::from("trial,time_s,joint,command_rad,measured_rad\n");
+    for trial in 0..3 {
+        for k in 0..100 {
+            let step = if (k / 25) % 2 == 0 { 0.6 } else { 0.9 };
+            let t = k as f64 * 0.01;
+            csv += &format!("{trial},{t:.2},LKneePitch,{step},0.75\n");
+            csv += &format!("{trial},{t:.2},RKneePitch,0.8,0.8\n");
+        }
+    }
+    let p = dir.path().join("stuck.csv");
+    std::fs::write(&p, csv).unwrap();
+    let out = dir.path().join("out");
+    let err = gap_measured_failure(&p, &out);
+    assert!(
+        err.contains("no joint of the data can be analysed"),
+        "{err}"
+    );
+    assert!(
+        err.contains("LKneePitch — its readings do not follow its commands"),
+        "{err}"
+    );
+    assert!(
+        err.contains("RKneePitch — its command never moves"),
+        "{err}"
+    );
+    assert!(!out.join("report.json").exists());
 }
 
 /// A benchmark run keeps each data set's score as it goes, so that `--resume` after a stop runs

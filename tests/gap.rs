@@ -830,3 +830,54 @@ fn a_symmetric_speed_limit_the_readings_hit_is_calibrated_as_v_max_not_named_as_
     );
     assert!(sc.found.is_empty(), "found {:?}", sc.found);
 }
+
+#[test]
+fn a_stuck_joint_and_a_sign_flipped_one_are_left_out_and_the_others_are_analysed_as_usual() {
+    // independent data set 8 of seed 1: gear play of 0.0256 rad on RAnklePitch, beside
+    // LAnklePitch, LHipRoll and RAnkleRoll. Here LHipRoll's sensor reads its first value all
+    // along and LAnklePitch is logged with its sign flipped. Both must be left out with the
+    // reason in the report, the play still named on its joint within the 20 %, the
+    // robot's dead time still the log's 35 ms within the 4 ms a joint must depart to be a
+    // finding, and the report unexplained.
+    use nao_kick_sim::gap::bench::independent_case_at;
+    use nao_kick_sim::gap::independent::record_independent;
+    use nao_kick_sim::Joint;
+    let case = independent_case_at(8, false, 1);
+    let play = case.hidden[0].params[0].1;
+    assert_eq!(case.hidden[0].joint, Joint::RAnklePitch);
+    let mut rec = record_independent(&case);
+    for tr in &mut rec.trials {
+        let hip = tr.joints.get_mut(&Joint::LHipRoll).unwrap();
+        let stuck = hip.measured[0];
+        hip.measured.iter_mut().for_each(|m| *m = stuck);
+        let ankle = tr.joints.get_mut(&Joint::LAnklePitch).unwrap();
+        ankle.measured.iter_mut().for_each(|m| *m = -*m);
+    }
+    let a = analyse(&rec, &ModelFile::default_model(), &GapOptions::default()).unwrap();
+    let r = &a.report;
+    let left: Vec<&str> = r.calibration.left_out.keys().map(|s| s.as_str()).collect();
+    assert_eq!(
+        left,
+        ["LAnklePitch", "LHipRoll"],
+        "{:?}",
+        r.calibration.left_out
+    );
+    assert!(r.calibration.left_out["LHipRoll"].contains("do not follow"));
+    assert!(r.calibration.left_out["LAnklePitch"].contains("sign convention"));
+    let analysed: Vec<&str> = r.calibration.joints.keys().map(|s| s.as_str()).collect();
+    assert_eq!(analysed, ["RAnklePitch", "RAnkleRoll"]);
+    let f = r
+        .findings
+        .iter()
+        .find(|f| f.effect == "backlash")
+        .expect("the play named");
+    assert_eq!(f.joints, ["RAnklePitch"]);
+    let width = f.params["width_rad"];
+    assert!((width / play - 1.0).abs() <= 0.2, "{width} against {play}");
+    let d = r.calibration.delay_s.unwrap();
+    assert!((d - 0.035).abs() < 0.004, "dead time {d}");
+    assert!(r.unexplained);
+    // and report.json carries the reasons
+    let json = serde_json::to_value(r).unwrap();
+    assert!(json["calibration"]["left_out"]["LHipRoll"].is_string());
+}

@@ -82,6 +82,7 @@ fn the_fit_recovers_a_known_second_order_model_from_noisy_quantised_steps() {
             id: id as u64,
             time: (0..u.len()).map(|k| k as f64 * 0.01).collect(),
             joints,
+            ..Default::default()
         });
     }
     // the dead time is found with the other parameters (0–60 ms in 10 ms steps)

@@ -354,6 +354,7 @@ pub fn analyse(
                 delay_s: None,
                 joints: BTreeMap::new(),
                 multibody: None,
+                left_out: Default::default(),
             },
             findings,
             final_,

@@ -6,6 +6,7 @@ use super::fit::{
     Segment,
 };
 use super::model::ModelFile;
+use super::screen::{screen, without, LeftOut};
 use super::{Calibration, Finding, GapOptions, JointCalibration, Report, Rmse};
 use crate::effects::EffectSet;
 use crate::error::{Result, SimError};
@@ -189,6 +190,8 @@ pub struct Analysis {
     /// The robot's dead time of a first analysis, when the effects it found moved the
     /// calibration and this analysis was run again at the new one (`analyse_with_progress`).
     pub delay_recalibrated_from: Option<f64>,
+    /// Joints of the data that were not analysed (`gap::screen`).
+    pub left_out: Vec<LeftOut>,
 }
 
 /// Splits a recording by joint into training and held-out trials.
@@ -340,6 +343,9 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
 
 /// [`analyse`], telling `progress` each stage as it starts.
 ///
+/// Joints whose command never moves, or whose readings do not follow their commands, are left
+/// out first (`gap::screen`), and the report says which and why.
+///
 /// When the model has a dead time, the robot's is calibrated as the median of the joints' own
 /// fits, each fitted without effects. A joint with a missing effect can fit a dead time far from
 /// its true one (play or a slow side stands in for part of the lag), and where such joints are
@@ -350,6 +356,46 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
 /// run again at the new value. The report says so. This happens once: the second analysis
 /// stands as it is.
 pub fn analyse_with_progress(
+    rec: &Recording,
+    model: &ModelFile,
+    opts: &GapOptions,
+    progress: Progress,
+) -> Result<Analysis> {
+    let left_out = screen(rec);
+    let kept;
+    let rec = if left_out.is_empty() {
+        rec
+    } else {
+        for l in &left_out {
+            progress(&format!("leaving {} out: {}", l.joint.name(), l.reason));
+        }
+        kept = without(rec, &left_out);
+        if kept.trials.iter().all(|t| t.joints.is_empty()) {
+            return Err(SimError::InvalidInput(format!(
+                "no joint of the data can be analysed: {}",
+                left_out
+                    .iter()
+                    .map(|l| format!("{} — {}", l.joint.name(), l.reason))
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            )));
+        }
+        &kept
+    };
+    let mut an = analyse_kept(rec, model, opts, progress)?;
+    if !left_out.is_empty() {
+        an.report.unexplained = true;
+        an.report.calibration.left_out = left_out
+            .iter()
+            .map(|l| (l.joint.name().to_string(), l.reason.clone()))
+            .collect();
+        an.left_out = left_out;
+    }
+    Ok(an)
+}
+
+/// [`analyse_with_progress`] on the joints the screen kept.
+fn analyse_kept(
     rec: &Recording,
     model: &ModelFile,
     opts: &GapOptions,
@@ -2211,6 +2257,7 @@ fn assemble(
             })
             .collect(),
         multibody: None,
+        left_out: BTreeMap::new(),
     };
     let report = Report {
         channel: "joints".into(),
@@ -2228,6 +2275,7 @@ fn assemble(
         data,
         stages,
         delay_recalibrated_from: None,
+        left_out: vec![],
     }
 }
 

@@ -38,6 +38,7 @@ pub mod joints;
 pub mod model;
 pub mod multibody;
 pub mod replayfit;
+pub mod screen;
 pub mod synth;
 
 use serde::{Deserialize, Serialize};
@@ -77,6 +78,10 @@ pub struct Calibration {
     /// The model's multibody term per joint (absent when it is off, and for the ball).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub multibody: Option<BTreeMap<String, multibody::MultibodyJoint>>,
+    /// Joints in the data that were not analysed, with the reason (`screen`; absent when every
+    /// joint was analysed). Such a joint is not calibrated, and the report is `unexplained`.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub left_out: BTreeMap<String, String>,
 }
 
 /// A missing effect the workflow found.

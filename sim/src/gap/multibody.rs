@@ -83,7 +83,8 @@ pub fn set_weights(
 type TrueAngles = BTreeMap<(u64, Joint), Vec<f64>>;
 
 /// Replays `rec`'s commands on the hung-up robot of `cfg` as the recordings of
-/// `gap::synth` are made (joints the recording lacks hold the stand pose). Returns the readings
+/// `gap::synth` are made (joints the recording lacks hold the stand pose; its held joints are
+/// commanded but not read). Returns the readings
 /// (as a recording with the same trials and joints) and the true angles.
 ///
 /// The trials run in parallel on the caller's rayon pool, on a world built for each batch of
@@ -125,8 +126,13 @@ pub fn replay_trial(
     world.reset(tr.id);
     let stand = *world.stand_pose();
     let mut cmds = vec![stand; tr.time.len()];
-    for (j, s) in &tr.joints {
-        for (c, v) in cmds.iter_mut().zip(&s.command) {
+    let played = tr
+        .joints
+        .iter()
+        .map(|(j, s)| (j, &s.command))
+        .chain(&tr.held);
+    for (j, command) in played {
+        for (c, v) in cmds.iter_mut().zip(command) {
             c[j.index()] = *v;
         }
     }

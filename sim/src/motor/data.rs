@@ -27,6 +27,10 @@ pub struct Trial {
     pub time: Vec<f64>,
     /// Recorded joints.
     pub joints: BTreeMap<Joint, Series>,
+    /// Commands of joints that a replay plays but no analysis reads (the gap workflow's
+    /// screen moves a joint here when it cannot analyse it, so that the replayed robot still
+    /// holds the posture it was commanded). Empty in a parsed file.
+    pub held: BTreeMap<Joint, Vec<f64>>,
 }
 
 /// A whole recording.
