@@ -295,7 +295,7 @@ fn findings_md(md: &mut String, r: &Report) {
         md.push_str(if r.calibration.left_out.is_empty() {
             "\n**Unexplained residual**: an error remains that no catalogue effect explains (see the joint table).\n"
         } else {
-            "\n**Unexplained residual**: joints were left out of the analysis (see \"Joints left out\"), and no catalogue effect speaks for them; a joint of the table whose final error stays far above the others' is unexplained as well.\n"
+            "\n**Unexplained residual**: an error remains that no catalogue effect explains (see the joint table, and \"Joints left out\" for joints whose readings the workflow could not take up).\n"
         });
     }
 }
@@ -372,11 +372,12 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
     }
     if !an.left_out.is_empty() {
         md.push_str(
-            "\n## Joints left out\n\nThese joints are in the data but were not analysed: a lag, a \
-             dead time and the catalogue's effects explain readings that follow their commands, \
-             and these do not. Analysed with the others, each would get a lag and play at the \
-             bounds of their ranges and pull the robot-wide dead time. Their models in \
-             model.toml are the input's.\n\n",
+            "\n## Joints left out\n\nThese joints are in the data but were not analysed. A lag, a \
+             dead time and the catalogue's effects explain readings that follow moving commands; \
+             a joint whose readings do not, analysed with the others, gets a lag and play at the \
+             bounds of their ranges and pulls the robot-wide dead time. A joint the model has no \
+             motor for cannot be simulated. Their models in model.toml are the input's, and \
+             every replay of the robot still commands them as recorded.\n\n",
         );
         for l in &an.left_out {
             let _ = writeln!(md, "- **{}**: {}", l.joint.name(), l.reason);

@@ -564,6 +564,54 @@ fn gap_data_in_which_no_joint_follows_its_commands_get_an_error_naming_each_join
     assert!(!out.join("report.json").exists());
 }
 
+/// A whole robot's log holds joints the model has no motor for (here an arm): it is left out,
+/// named with the reason in report.json, and the legs are analysed; an arm the workflow cannot
+/// simulate is no unexplained residual.
+#[test]
+fn gap_leaves_out_a_joint_the_model_has_no_motor_for_and_analyses_the_rest() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut csv = String::from("trial,time_s,joint,command_rad,measured_rad\n");
+    for trial in 0..6 {
+        // steps through a 30 ms dead time and a first-order lag of 20 ms
+        let (mut x, mut u) = (0.7f64, vec![]);
+        for k in 0..150 {
+            u.push(if (k / 30 + trial) % 2 == 0 { 0.7 } else { 0.95 });
+            let target = u[k.max(3) - 3];
+            x += (target - x) * (1.0 - (-0.01f64 / 0.02).exp());
+            let t = k as f64 * 0.01;
+            csv += &format!("{trial},{t:.2},LKneePitch,{},{x:.6}\n", u[k]);
+            csv += &format!("{trial},{t:.2},LShoulderPitch,{},{x:.6}\n", u[k]);
+        }
+    }
+    let p = dir.path().join("log.csv");
+    std::fs::write(&p, csv).unwrap();
+    let out = dir.path().join("out");
+    let o = nao_kick()
+        .args(["gap", "--measured"])
+        .arg(&p)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("left out: LShoulderPitch"), "{stdout}");
+    let r = read_json(&out.join("report.json"));
+    let reason = r["calibration"]["left_out"]["LShoulderPitch"]
+        .as_str()
+        .unwrap();
+    assert!(reason.contains("no motor parameters"), "{reason}");
+    let analysed: Vec<&String> = r["calibration"]["joints"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .collect();
+    assert_eq!(analysed, ["LKneePitch"]);
+    assert_eq!(r["unexplained"], false, "{r}");
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("## Joints left out") && md.contains("(1 more left out)"));
+}
+
 /// A benchmark run keeps each data set's score as it goes, so that `--resume` after a stop runs
 /// only the data sets not yet scored, and ends with the table the whole run gives.
 #[test]

@@ -361,7 +361,27 @@ pub fn analyse_with_progress(
     opts: &GapOptions,
     progress: Progress,
 ) -> Result<Analysis> {
-    let left_out = screen(rec);
+    let mut left_out = screen(rec);
+    // a joint whose readings the model cannot explain leaves a residual no effect explains
+    let unexplained = !left_out.is_empty();
+    // a joint the model has no motor for (an arm in a whole robot's log) cannot be simulated
+    let recorded: BTreeSet<Joint> = rec
+        .trials
+        .iter()
+        .flat_map(|t| t.joints.keys().copied())
+        .collect();
+    for j in recorded {
+        if !model.motors.contains_key(j.name()) && !left_out.iter().any(|l| l.joint == j) {
+            left_out.push(LeftOut {
+                joint: j,
+                reason: format!(
+                    "the model has no motor parameters for it (add [motors.{}] to analyse it)",
+                    j.name()
+                ),
+            });
+        }
+    }
+    left_out.sort_by_key(|l| l.joint);
     let kept;
     let rec = if left_out.is_empty() {
         rec
@@ -383,8 +403,8 @@ pub fn analyse_with_progress(
         &kept
     };
     let mut an = analyse_kept(rec, model, opts, progress)?;
+    an.report.unexplained |= unexplained;
     if !left_out.is_empty() {
-        an.report.unexplained = true;
         an.report.calibration.left_out = left_out
             .iter()
             .map(|l| (l.joint.name().to_string(), l.reason.clone()))

@@ -79,7 +79,8 @@ pub struct Calibration {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub multibody: Option<BTreeMap<String, multibody::MultibodyJoint>>,
     /// Joints in the data that were not analysed, with the reason (`screen`; absent when every
-    /// joint was analysed). Such a joint is not calibrated, and the report is `unexplained`.
+    /// joint was analysed). Such a joint is not calibrated; one left out for its readings makes
+    /// the report `unexplained`, one the model has no motor for does not.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub left_out: BTreeMap<String, String>,
 }
