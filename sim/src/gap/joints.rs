@@ -344,7 +344,8 @@ pub fn analyse(rec: &Recording, model: &ModelFile, opts: &GapOptions) -> Result<
 /// [`analyse`], telling `progress` each stage as it starts.
 ///
 /// Joints whose command never moves, or whose readings do not follow their commands, are left
-/// out first (`gap::screen`), and the report says which and why.
+/// out first (`gap::screen`), and so are joints the model has no motor for; the report says
+/// which and why. A left-out joint stays commanded in every replay of the robot.
 ///
 /// When the model has a dead time, the robot's is calibrated as the median of the joints' own
 /// fits, each fitted without effects. A joint with a missing effect can fit a dead time far from
