@@ -164,6 +164,7 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
             let secs = t.elapsed().as_secs_f64();
             write_outputs_joints(&a.out, &an, &model_in, secs)?;
             print_summary(&an.report, &a.out);
+            print_dropped(&an);
         }
         Channel::Ball => {
             let rec = if a.demo {
@@ -300,6 +301,28 @@ fn findings_md(md: &mut String, r: &Report) {
     }
 }
 
+fn print_dropped(an: &Analysis) {
+    for l in an.dropped_lines() {
+        println!("dropped: {l}");
+    }
+}
+
+fn dropped_md(md: &mut String, an: &Analysis) {
+    let lines = an.dropped_lines();
+    if lines.is_empty() {
+        return;
+    }
+    md.push_str(
+        "\n## Dropped after the replays\n\nThe search accepted these, but refitted with the \
+         multibody term of the robot with the effects found they do not cut their joint's \
+         held-out error. They are not findings and are not in model.toml; the robot was replayed \
+         without them.\n\n",
+    );
+    for l in lines {
+        let _ = writeln!(md, "- {l}");
+    }
+}
+
 fn stage_table_ball(md: &mut String, r: &Report) {
     md.push_str("| step | RMSE training [m] | RMSE held out [m] |\n|---|---|---|\n");
     let _ = writeln!(
@@ -322,10 +345,10 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
         "Model under test: {}. {} joints{}, {} training and {} held-out trials per joint; analysed in {:.1} s.\n",
         model_in.source,
         an.data.len(),
-        if an.left_out.is_empty() {
+        if an.report.calibration.left_out.is_empty() {
             String::new()
         } else {
-            format!(" ({} more left out)", an.left_out.len())
+            format!(" ({} more left out)", an.report.calibration.left_out.len())
         },
         an.data.first().map_or(0, |d| d.train.len()),
         an.data.first().map_or(0, |d| d.test.len()),
@@ -370,7 +393,7 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
                 .join(", ")
         );
     }
-    if !an.left_out.is_empty() {
+    if !an.report.calibration.left_out.is_empty() {
         md.push_str(
             "\n## Joints left out\n\nThese joints are in the data but were not analysed. A lag, a \
              dead time and the catalogue's effects explain readings that follow moving commands; \
@@ -379,8 +402,8 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
              motor for cannot be simulated. Their models in model.toml are the input's, and \
              every replay of the robot still commands them as recorded.\n\n",
         );
-        for l in &an.left_out {
-            let _ = writeln!(md, "- **{}**: {}", l.joint.name(), l.reason);
+        for (joint, why) in &an.report.calibration.left_out {
+            let _ = writeln!(md, "- **{joint}**: {why}");
         }
     }
     for j in &an.joints {
@@ -459,6 +482,7 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
         );
     }
     findings_md(&mut md, &an.report);
+    dropped_md(&mut md, an);
     md.push_str(
         "\n## Candidates tried\n\nEach fit of a catalogue effect, by joint and round (r0 = first; \
          \"robot-wide\" = the one dead time tried on every joint of a model that has none; \
@@ -772,6 +796,7 @@ fn benchmark_case(
         serde_json::to_string_pretty(&sc)?.as_bytes(),
     )?;
     print_summary(&an.report, out);
+    print_dropped(&an);
     let hidden: Vec<String> = sc
         .hidden
         .iter()
@@ -1048,6 +1073,9 @@ struct CaseFile {
     #[serde(default)]
     truth_shrink: Option<f64>,
     look_alikes: Vec<(bench::LookAlike, String)>,
+    /// Steps dropped after the replays (absent in files of earlier runs).
+    #[serde(default)]
+    dropped: Vec<String>,
 }
 
 /// FNV-1a of what decides a benchmark data set's result besides its source, seed and index.
@@ -1112,6 +1140,7 @@ fn save_case(
         analyse_s: sc.analyse_s,
         truth_shrink: sc.truth_shrink,
         look_alikes: sc.look_alikes.clone(),
+        dropped: sc.dropped.clone(),
     };
     write_atomic(path, serde_json::to_string_pretty(&f)?.as_bytes())
         .with_context(|| format!("writing {}", path.display()))
@@ -1183,6 +1212,7 @@ fn load_case(
         analyse_s: f.analyse_s,
         truth_shrink: f.truth_shrink,
         look_alikes: f.look_alikes,
+        dropped: f.dropped,
     }))
 }
 
@@ -1380,6 +1410,7 @@ fn benchmark(
             t.effect_free,
         );
     }
+    dropped_section(&mut md, &scores);
     short_shrinks_section(&mut md, &scores);
     misses_section(&mut md, source, &scores, opts.seed);
     println!("{md}");
@@ -1397,6 +1428,35 @@ fn benchmark(
     )?;
     write_atomic(&out.join("benchmark.md"), md.as_bytes())?;
     Ok(())
+}
+
+/// The steps that the final term did not bear out, by data set, where there are any.
+fn dropped_section(md: &mut String, scores: &[(bool, CaseScore)]) {
+    let with: Vec<&(bool, CaseScore)> = scores
+        .iter()
+        .filter(|(_, s)| !s.dropped.is_empty())
+        .collect();
+    if with.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "\n## Dropped after the replays\n\n{} step{} in {} data set{}: accepted by the search, but refitted with the multibody term of the robot with the effects found they did not cut their joint's held-out error, so they are not findings.\n",
+        with.iter().map(|(_, s)| s.dropped.len()).sum::<usize>(),
+        if with.iter().map(|(_, s)| s.dropped.len()).sum::<usize>() == 1 { "" } else { "s" },
+        with.len(),
+        if with.len() == 1 { "" } else { "s" },
+    );
+    for (free, s) in with {
+        for l in &s.dropped {
+            let _ = writeln!(
+                md,
+                "- {}{}: {l}",
+                if *free { "effect-free " } else { "" },
+                s.index
+            );
+        }
+    }
 }
 
 #[cfg(test)]
@@ -1434,6 +1494,7 @@ mod tests {
             analyse_s: 12.0,
             truth_shrink: None,
             look_alikes: vec![(bench::LookAlike::StickBand, "LKneePitch".into())],
+            dropped: vec!["gain on LKneePitch (k = 1.0100): held-out RMSE 0.100° → 0.110°".into()],
         };
         let path = case_path(dir.path(), 3, false);
         let load = |seed: u64, fp: &str, index: usize, free: bool| {
@@ -1457,6 +1518,7 @@ mod tests {
         );
         assert_eq!(back.hidden, hidden);
         assert_eq!(back.look_alikes, sc.look_alikes);
+        assert_eq!(back.dropped, sc.dropped);
         // the thread count does not change a result, so it does not change the fingerprint
         let two = GapOptions {
             threads: 2,
@@ -1512,6 +1574,7 @@ mod tests {
                 analyse_s: 1.0,
                 truth_shrink: None,
                 look_alikes: vec![],
+                dropped: vec![],
             })
             .unwrap(),
         )
@@ -1551,6 +1614,7 @@ mod tests {
             analyse_s: 0.0,
             truth_shrink,
             look_alikes: vec![],
+            dropped: vec![],
         };
         let mut md = String::new();
         short_shrinks_section(
@@ -1608,6 +1672,7 @@ mod tests {
             analyse_s: 0.0,
             truth_shrink: None,
             look_alikes: vec![],
+            dropped: vec![],
         };
         let right = CaseScore {
             index: 0,
@@ -1679,6 +1744,7 @@ mod tests {
             analyse_s: s,
             truth_shrink: None,
             look_alikes: vec![],
+            dropped: vec![],
         };
         let scores = vec![
             // two hidden, both named; one parameter 25 % off

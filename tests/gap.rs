@@ -466,6 +466,58 @@ fn an_extra_dead_time_that_gains_enough_only_where_its_joint_moves_is_named_on_i
 }
 
 #[test]
+fn a_gain_the_final_term_does_not_bear_out_is_dropped_and_the_effect_free_data_give_no_finding() {
+    // the independent generator's effect-free set 3 of seed 2 under doublets: the search
+    // accepts a gain of about 1.012 on LAnklePitch on its second look (judged on a robot whose
+    // ankle servo was fitted to the readings), but refitted with the final term the gain leaves
+    // the joint's held-out error higher than without it. Nothing is hidden, so nothing may be
+    // named; the gain must be kept as dropped, with figures that show no cut, and the final
+    // held-out error must be no worse than the calibrated one on that joint.
+    use nao_kick_sim::gap::bench::inspect_case_with_progress;
+    use nao_kick_sim::gap::fit::Effect;
+    use nao_kick_sim::gap::synth::Excitation;
+    use nao_kick_sim::joints::Joint;
+    let (_, a, sc) = inspect_case_with_progress(
+        &WorldConfig::embedded(),
+        Source::Independent,
+        Excitation::Doublets,
+        3,
+        true,
+        2,
+        &GapOptions::default(),
+        &|_| {},
+    )
+    .unwrap();
+    assert!(sc.hidden.is_empty());
+    assert!(a.report.findings.is_empty(), "{:?}", a.report.findings);
+    assert!(sc.hit, "{:?}", sc.found);
+    let ankle = a
+        .joints
+        .iter()
+        .find(|r| r.joint == Joint::LAnklePitch)
+        .unwrap();
+    assert!(ankle.steps.is_empty());
+    let gone: Vec<_> = ankle.dropped.iter().map(|s| s.effect).collect();
+    assert_eq!(gone, vec![Effect::Gain]);
+    let st = &ankle.dropped[0];
+    assert!(st.heldout_sse_after >= st.heldout_sse_before);
+    // the written model has no gain on the ankle, and the joint ends where calibration left it
+    let out = a.model_out.joint_model(Joint::LAnklePitch).unwrap();
+    assert!(
+        out.effects.gain.as_ref().is_none_or(|g| !g.enabled),
+        "{:?}",
+        out.effects.gain
+    );
+    assert_eq!(ankle.final_.heldout_rmse, ankle.calibrated.heldout_rmse);
+    assert_eq!(sc.dropped.len(), 1);
+    assert!(
+        sc.dropped[0].starts_with("gain on LAnklePitch"),
+        "{}",
+        sc.dropped[0]
+    );
+}
+
+#[test]
 fn a_dead_time_found_with_the_search_term_is_refitted_on_the_final_term_and_judged_on_the_final_robot_to_a_3x_shrink(
 ) {
     // the simulator's set 12 of seed 3 (fits seeded 3, as `gap --benchmark-case 12 --seed 3`):

@@ -37,6 +37,9 @@ pub struct CaseScore {
     /// Misses that these data cannot settle, by joint ([`LookAlike`]). They stay misses: the
     /// benchmark reports them so that a reader can see what the hit rate would be if they counted.
     pub look_alikes: Vec<(LookAlike, String)>,
+    /// Steps the search accepted that the final term did not bear out, dropped
+    /// ([`Analysis::dropped_lines`]).
+    pub dropped: Vec<String>,
 }
 
 /// A miss where what was named reads the same, in these data, as what is there. The scorer
@@ -299,6 +302,7 @@ pub fn score(index: usize, hidden: &[HiddenEffect], a: &Analysis, analyse_s: f64
         analyse_s,
         truth_shrink: None,
         look_alikes: stick_band_swaps(hidden, a),
+        dropped: a.dropped_lines(),
     }
 }
 
@@ -679,6 +683,7 @@ mod tests {
             analyse_s: 0.0,
             truth_shrink: None,
             look_alikes: vec![],
+            dropped: vec![],
         }
     }
 
@@ -803,6 +808,7 @@ mod tests {
                     analyse_s: 0.0,
                     truth_shrink: None,
                     look_alikes: vec![],
+                    dropped: vec![],
                 };
                 assert_eq!(misses(&sc).is_empty(), sc.hit, "{h:?} {:?}", sc.found);
             }

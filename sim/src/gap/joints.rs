@@ -140,6 +140,9 @@ pub struct JointResult {
     pub models: [JointModel; 3],
     /// The joint replayed on the final robot (`GapOptions::delay_on_robot`).
     pub on_robot_final: Option<RobotFinal>,
+    /// Steps the search accepted that the final refit did not bear out (its held-out error not
+    /// cut on the final term), dropped with their figures on that term (`drop_uncut`).
+    pub dropped: Vec<Step>,
 }
 
 /// A joint with a dead time of its own, replayed on the final robot: the model's robot with the
@@ -190,8 +193,35 @@ pub struct Analysis {
     /// The robot's dead time of a first analysis, when the effects it found moved the
     /// calibration and this analysis was run again at the new one (`analyse_with_progress`).
     pub delay_recalibrated_from: Option<f64>,
-    /// Joints of the data that were not analysed (`gap::screen`).
-    pub left_out: Vec<LeftOut>,
+}
+
+impl Analysis {
+    /// Each step dropped after the replays (`JointResult::dropped`) in one line: the effect,
+    /// its joint and parameters, and its held-out RMSE on the final term, with what the search
+    /// had seen.
+    pub fn dropped_lines(&self) -> Vec<String> {
+        self.joints
+            .iter()
+            .flat_map(|j| j.dropped.iter().map(move |s| (j.joint.name(), s)))
+            .map(|(joint, s)| {
+                format!(
+                    "{} on {joint} ({}): held-out RMSE {:.3}° → {:.3}° with the final multibody \
+                     term{}",
+                    s.effect.name(),
+                    s.params
+                        .iter()
+                        .map(|(k, v)| format!("{k} = {v:.4}"))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    rmse_deg(s.heldout_sse_before, s.heldout_n),
+                    rmse_deg(s.heldout_sse_after, s.heldout_n),
+                    s.found_heldout_rmse.map_or(String::new(), |(b, a)| format!(
+                        "; the search had seen {b:.3}° → {a:.3}°"
+                    )),
+                )
+            })
+            .collect()
+    }
 }
 
 /// Splits a recording by joint into training and held-out trials.
@@ -410,7 +440,6 @@ pub fn analyse_with_progress(
             .iter()
             .map(|l| (l.joint.name().to_string(), l.reason.clone()))
             .collect();
-        an.left_out = left_out;
     }
     Ok(an)
 }
@@ -1076,6 +1105,8 @@ fn analyse_at(
             }
             b = Some((d, rep, kb));
         }
+        // each joint as it stood before the final term, for one whose findings are all dropped
+        let (unrefit, data_unrefit, rep_unrefit) = (results.clone(), data.clone(), rep.clone());
         // the final term: from whichever robot has exactly the effects kept, else replayed anew
         let want = key(&results);
         let (d2, rep2) = match (a, b) {
@@ -1098,6 +1129,50 @@ fn analyse_at(
         }
         if opts.delay_on_robot {
             on_final_robot(rec, model, &raw, &mut results, &rep2, pool, progress)?;
+        }
+        // a finding must bear out on the final term: one whose refit there leaves its joint's
+        // held-out error where it was or worse is dropped, and the robot replayed without it
+        for _ in 0..DROP_PASSES {
+            let emptied = drop_uncut(&mut results, &mut fixed);
+            if emptied.is_none() {
+                break;
+            }
+            for i in emptied.into_iter().flatten() {
+                // nothing left on the joint: it is as it was before the final term
+                let r = &mut results[i];
+                let u = &unrefit[i];
+                r.models[1] = u.models[1].clone();
+                r.models[2] = u.models[1].clone();
+                r.calibrated = u.calibrated;
+                r.final_ = u.calibrated;
+                r.features_after = u.features_before.clone();
+                r.on_robot_final = None;
+                data[i] = data_unrefit[i].clone();
+                let name = r.joint.name();
+                match rep_unrefit.get(name) {
+                    Some(m) => rep.insert(name.to_string(), m.clone()),
+                    None => rep.remove(name),
+                };
+            }
+            if results.iter().all(|r| r.steps.is_empty()) {
+                break;
+            }
+            progress("replaying the robot without the findings its final term does not bear out");
+            let (d3, rep3) =
+                pool.install(|| term_with(rec, model, &raw, &results, false, opts, &fixed))?;
+            for i in 0..results.len() {
+                if results[i].steps.is_empty() {
+                    continue;
+                }
+                results[i] = refit_on(&results[i], &d3[i], &disc, dt, seed);
+                if let Some(m) = rep3.get(results[i].joint.name()) {
+                    rep.insert(results[i].joint.name().to_string(), m.clone());
+                }
+                data[i] = d3[i].clone();
+            }
+            if opts.delay_on_robot {
+                on_final_robot(rec, model, &raw, &mut results, &rep3, pool, progress)?;
+            }
         }
     }
     let mut a = assemble(model, &raw, data, results, robot_delay, &disc);
@@ -1123,6 +1198,62 @@ fn matched_gains(
             Some((name.clone(), g))
         })
         .collect()
+}
+
+/// Most rounds of dropping findings the final term does not bear out (each replays the robot).
+const DROP_PASSES: usize = 3;
+
+/// Whether a step's refit on the final term cuts its joint's held-out error. The robot-wide
+/// dead time is judged over all its joints together, as it was found, and is not asked.
+fn bears_out(st: &Step) -> bool {
+    st.common || st.heldout_sse_after < st.heldout_sse_before
+}
+
+/// Drops from each joint the steps that the final term does not bear out (`bears_out`),
+/// keeping them in `JointResult::dropped`. A dropped effect is taken out of the joint's later
+/// steps too (a dead time back to the one before it), and a joint judged on the robot gives
+/// up its fitted servo when no step judged there is left. `None` when nothing was dropped,
+/// else the joints left with no step.
+fn drop_uncut(
+    results: &mut [JointResult],
+    fixed: &mut BTreeMap<Joint, (f64, f64)>,
+) -> Option<Vec<usize>> {
+    let mut any = false;
+    let mut emptied = vec![];
+    for (i, r) in results.iter_mut().enumerate() {
+        let had = !r.steps.is_empty();
+        while let Some(s) = r.steps.iter().position(|st| !bears_out(st)) {
+            any = true;
+            let gone = r.steps.remove(s);
+            let from = if s == 0 {
+                r.models[1].clone()
+            } else {
+                r.steps[s - 1].model.clone()
+            };
+            for st in &mut r.steps[s..] {
+                undo_effect(&from, gone.effect, &mut st.model);
+            }
+            if gone.on_robot.is_some() && r.steps.iter().all(|st| st.on_robot.is_none()) {
+                fixed.remove(&r.joint);
+            }
+            r.dropped.push(gone);
+        }
+        if let Some(last) = r.steps.last() {
+            r.models[2] = last.model.clone();
+        }
+        if had && r.steps.is_empty() {
+            emptied.push(i);
+        }
+    }
+    any.then_some(emptied)
+}
+
+/// Puts effect `eff` of `to` back as `from` has it (a dead time with the motor's).
+fn undo_effect(from: &JointModel, eff: Effect, to: &mut JointModel) {
+    copy_effect(&from.effects, eff, &mut to.effects);
+    if eff == Effect::Delay {
+        to.motor.delay_s = from.motor.delay_s;
+    }
 }
 
 /// Most replays of the fit of a limb's servos on the final robot.
@@ -1856,6 +1987,7 @@ fn search_joint(
         second_look: if opts.multibody { second_look } else { None },
         models: [m_in.clone(), m_cal.clone(), current],
         on_robot_final: None,
+        dropped: vec![],
     }
 }
 
@@ -2296,7 +2428,6 @@ fn assemble(
         data,
         stages,
         delay_recalibrated_from: None,
-        left_out: vec![],
     }
 }
 
@@ -2528,7 +2659,67 @@ mod tests {
             second_look: None,
             models: [calibrated.clone(), calibrated.clone(), last],
             on_robot_final: None,
+            dropped: vec![],
         }
+    }
+
+    /// Steps whose refit on the final term does not cut the held-out error are dropped: the
+    /// effect leaves the joint's later models (a dead time goes back to the robot's), a joint
+    /// judged on the robot gives up its fitted servo, and the robot-wide dead time is not asked.
+    #[test]
+    fn a_step_the_final_term_does_not_bear_out_is_dropped_and_leaves_the_later_models() {
+        use crate::effects::SensorOffset;
+        let plain = knee_30ms();
+        let mut own = plain.clone();
+        super::super::fit::set_delay(&mut own, 0.04);
+        let mut both = own.clone();
+        both.effects.sensor_offset = Some(SensorOffset {
+            enabled: true,
+            offset_rad: 0.02,
+        });
+        // a joint with its own dead time that does not cut (1.0 → 1.0) and an offset that does
+        let mut r = found_steps(
+            &plain,
+            vec![(Effect::Delay, own.clone()), (Effect::SensorOffset, both)],
+        );
+        r.steps[0].heldout_sse_before = 1.0;
+        r.steps[0].heldout_sse_after = 1.0;
+        r.steps[1].heldout_sse_before = 1.0;
+        r.steps[1].heldout_sse_after = 0.5;
+        // a joint whose one step, judged on the robot, makes it worse
+        let mut worse = found_steps(&plain, vec![(Effect::SensorOffset, own.clone())]);
+        worse.joint = Joint::RKneePitch;
+        worse.steps[0].heldout_sse_before = 1.0;
+        worse.steps[0].heldout_sse_after = 1.2;
+        worse.steps[0].on_robot = Some((0.5, 0.5, 0.1, 0.12));
+        // the robot-wide dead time, which does not cut on this joint alone
+        let mut common = found_steps(&plain, vec![(Effect::Delay, own)]);
+        common.joint = Joint::LAnklePitch;
+        common.steps[0].common = true;
+        common.steps[0].heldout_sse_before = 1.0;
+        common.steps[0].heldout_sse_after = 1.1;
+        let mut fixed = BTreeMap::from([(Joint::RKneePitch, (0.5, 0.5))]);
+        let mut results = vec![r, worse, common];
+        assert_eq!(drop_uncut(&mut results, &mut fixed), Some(vec![1]));
+        let r = &results[0];
+        assert_eq!(r.steps.len(), 1);
+        assert_eq!(r.steps[0].effect, Effect::SensorOffset);
+        assert_eq!(r.dropped.len(), 1);
+        assert_eq!(r.dropped[0].effect, Effect::Delay);
+        // the offset's model and the final one are back at the robot's 30 ms, the offset kept
+        for m in [&r.steps[0].model, &r.models[2]] {
+            assert_eq!(m.delay_s(), 0.03);
+            assert_eq!(m.motor.delay_s, 0.03);
+            assert_eq!(m.effects.sensor_offset.as_ref().unwrap().offset_rad, 0.02);
+        }
+        assert!(results[1].steps.is_empty());
+        assert!(
+            fixed.is_empty(),
+            "the servo fitted with the dropped step goes: {fixed:?}"
+        );
+        assert_eq!(results[2].steps.len(), 1, "the robot-wide dead time stays");
+        // once dropped, nothing is left to drop
+        assert_eq!(drop_uncut(&mut results, &mut fixed), None);
     }
 
     /// The knee's default motor with the robot's 30 ms dead time.
@@ -2627,8 +2818,10 @@ mod tests {
             .any(|&(k, x)| k == "v_neg_rad_s" && x == v.v_neg_rad_s));
     }
 
-    /// A finding that the final term does not bear out (its held-out error no lower with it):
-    /// the report must not claim a cut; the evidence says so and gives the cut the search saw.
+    /// A finding that the final term does not bear out (its held-out error no lower with it;
+    /// such a step is dropped, `drop_uncut`, so one reaches the report only when the rounds of
+    /// dropping run out): the report must not claim a cut; the evidence says so and gives the
+    /// cut the search saw.
     #[test]
     fn a_finding_that_the_final_term_does_not_bear_out_says_so_with_what_it_cut_when_found() {
         use crate::effects::SensorOffset;
