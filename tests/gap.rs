@@ -465,6 +465,30 @@ fn an_extra_dead_time_that_gains_enough_only_where_its_joint_moves_is_named_on_i
     );
 }
 
+/// The independent generator's data set `index` (effect-free or not) of `seed` under doublets,
+/// analysed with the default options.
+fn independent_doublets(
+    index: usize,
+    effect_free: bool,
+    seed: u64,
+) -> (
+    nao_kick_sim::gap::joints::Analysis,
+    nao_kick_sim::gap::bench::CaseScore,
+) {
+    let (_, a, sc) = nao_kick_sim::gap::bench::inspect_case_with_progress(
+        &WorldConfig::embedded(),
+        Source::Independent,
+        nao_kick_sim::gap::synth::Excitation::Doublets,
+        index,
+        effect_free,
+        seed,
+        &GapOptions::default(),
+        &|_| {},
+    )
+    .unwrap();
+    (a, sc)
+}
+
 #[test]
 fn a_gain_the_final_term_does_not_bear_out_is_dropped_and_the_effect_free_data_give_no_finding() {
     // the independent generator's effect-free set 3 of seed 2 under doublets: the search
@@ -473,21 +497,9 @@ fn a_gain_the_final_term_does_not_bear_out_is_dropped_and_the_effect_free_data_g
     // the joint's held-out error higher than without it. Nothing is hidden, so nothing may be
     // named; the gain must be kept as dropped, with figures that show no cut, and the final
     // held-out error must be no worse than the calibrated one on that joint.
-    use nao_kick_sim::gap::bench::inspect_case_with_progress;
     use nao_kick_sim::gap::fit::Effect;
-    use nao_kick_sim::gap::synth::Excitation;
     use nao_kick_sim::joints::Joint;
-    let (_, a, sc) = inspect_case_with_progress(
-        &WorldConfig::embedded(),
-        Source::Independent,
-        Excitation::Doublets,
-        3,
-        true,
-        2,
-        &GapOptions::default(),
-        &|_| {},
-    )
-    .unwrap();
+    let (a, sc) = independent_doublets(3, true, 2);
     assert!(sc.hidden.is_empty());
     assert!(a.report.findings.is_empty(), "{:?}", a.report.findings);
     assert!(sc.hit, "{:?}", sc.found);
@@ -862,19 +874,7 @@ fn a_symmetric_speed_limit_the_readings_hit_is_calibrated_as_v_max_not_named_as_
     // refit turned into a symmetric one. Calibration must now find the knee's V_max within a
     // factor 2 of the clamp (the lag's V_max caps the motor's speed, the generator clamps a
     // velocity loop's reference: different structures, so no closer), and nothing may be named.
-    use nao_kick_sim::gap::bench::inspect_case_with_progress;
-    use nao_kick_sim::gap::synth::Excitation;
-    let (_, a, sc) = inspect_case_with_progress(
-        &WorldConfig::embedded(),
-        Source::Independent,
-        Excitation::Doublets,
-        6,
-        true,
-        1,
-        &GapOptions::default(),
-        &|_| {},
-    )
-    .unwrap();
+    let (a, sc) = independent_doublets(6, true, 1);
     let v = a.report.calibration.joints["LKneePitch"].v_max_rad_s;
     assert!(
         (3.3..13.2).contains(&v),

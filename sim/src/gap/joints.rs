@@ -1117,16 +1117,7 @@ fn analyse_at(
                 pool.install(|| term_with(rec, model, &raw, &results, false, opts, &fixed))?
             }
         };
-        for i in 0..results.len() {
-            if results[i].steps.is_empty() {
-                continue;
-            }
-            results[i] = refit_on(&results[i], &d2[i], &disc, dt, seed);
-            if let Some(m) = rep2.get(results[i].joint.name()) {
-                rep.insert(results[i].joint.name().to_string(), m.clone());
-            }
-            data[i] = d2[i].clone();
-        }
+        refit_with_term(&mut results, &mut data, rep, (&d2, &rep2), &disc, dt, seed);
         if opts.delay_on_robot {
             on_final_robot(rec, model, &raw, &mut results, &rep2, pool, progress)?;
         }
@@ -1160,16 +1151,7 @@ fn analyse_at(
             progress("replaying the robot without the findings its final term does not bear out");
             let (d3, rep3) =
                 pool.install(|| term_with(rec, model, &raw, &results, false, opts, &fixed))?;
-            for i in 0..results.len() {
-                if results[i].steps.is_empty() {
-                    continue;
-                }
-                results[i] = refit_on(&results[i], &d3[i], &disc, dt, seed);
-                if let Some(m) = rep3.get(results[i].joint.name()) {
-                    rep.insert(results[i].joint.name().to_string(), m.clone());
-                }
-                data[i] = d3[i].clone();
-            }
+            refit_with_term(&mut results, &mut data, rep, (&d3, &rep3), &disc, dt, seed);
             if opts.delay_on_robot {
                 on_final_robot(rec, model, &raw, &mut results, &rep3, pool, progress)?;
             }
@@ -1198,6 +1180,29 @@ fn matched_gains(
             Some((name.clone(), g))
         })
         .collect()
+}
+
+/// Refits every joint with findings on the multibody term `(d, term)` (`refit_on`), and makes
+/// that term its data and its entry in `rep`.
+fn refit_with_term(
+    results: &mut [JointResult],
+    data: &mut [JointData],
+    rep: &mut TermReport,
+    (d, term): (&[JointData], &TermReport),
+    disc: &Discretisation,
+    dt: f64,
+    seed: u64,
+) {
+    for i in 0..results.len() {
+        if results[i].steps.is_empty() {
+            continue;
+        }
+        results[i] = refit_on(&results[i], &d[i], disc, dt, seed);
+        if let Some(m) = term.get(results[i].joint.name()) {
+            rep.insert(results[i].joint.name().to_string(), m.clone());
+        }
+        data[i] = d[i].clone();
+    }
 }
 
 /// Most rounds of dropping findings the final term does not bear out (each replays the robot).
