@@ -1216,8 +1216,9 @@ fn bears_out(st: &Step) -> bool {
 
 /// Drops from each joint the steps that the final term does not bear out (`bears_out`),
 /// keeping them in `JointResult::dropped`. A dropped effect is taken out of the joint's later
-/// steps too (a dead time back to the one before it), and a joint judged on the robot gives
-/// up its fitted servo when no step judged there is left. `None` when nothing was dropped,
+/// steps too (a dead time back to the one before it, and its replay on the final robot gone),
+/// and a joint judged on the robot gives up its fitted servo when no step judged there is
+/// left. `None` when nothing was dropped,
 /// else the joints left with no step.
 fn drop_uncut(
     results: &mut [JointResult],
@@ -1240,6 +1241,10 @@ fn drop_uncut(
             }
             if gone.on_robot.is_some() && r.steps.iter().all(|st| st.on_robot.is_none()) {
                 fixed.remove(&r.joint);
+            }
+            if gone.effect == Effect::Delay {
+                // its replay on the final robot was for the dead time of its own
+                r.on_robot_final = None;
             }
             r.dropped.push(gone);
         }
@@ -2691,6 +2696,20 @@ mod tests {
         r.steps[0].heldout_sse_after = 1.0;
         r.steps[1].heldout_sse_before = 1.0;
         r.steps[1].heldout_sse_after = 0.5;
+        let rmse = |x: f64| Rmse {
+            rmse: x,
+            heldout_rmse: x,
+        };
+        r.on_robot_final = Some(RobotFinal {
+            kp_scale: 1.0,
+            kd_scale: 1.0,
+            robot: rmse(0.1),
+            chain: rmse(0.2),
+            used: true,
+            replays: 10,
+            servos: vec![],
+            heldout_trace: vec![],
+        });
         // a joint whose one step, judged on the robot, makes it worse
         let mut worse = found_steps(&plain, vec![(Effect::SensorOffset, own.clone())]);
         worse.joint = Joint::RKneePitch;
@@ -2717,6 +2736,10 @@ mod tests {
             assert_eq!(m.motor.delay_s, 0.03);
             assert_eq!(m.effects.sensor_offset.as_ref().unwrap().offset_rad, 0.02);
         }
+        assert!(
+            r.on_robot_final.is_none(),
+            "the dead time's replay goes with it"
+        );
         assert!(results[1].steps.is_empty());
         assert!(
             fixed.is_empty(),
