@@ -1439,11 +1439,11 @@ fn dropped_section(md: &mut String, scores: &[(bool, CaseScore)]) {
     if with.is_empty() {
         return;
     }
+    let steps: usize = with.iter().map(|(_, s)| s.dropped.len()).sum();
     let _ = writeln!(
         md,
-        "\n## Dropped after the replays\n\n{} step{} in {} data set{}: accepted by the search, but refitted with the multibody term of the robot with the effects found they did not cut their joint's held-out error, so they are not findings.\n",
-        with.iter().map(|(_, s)| s.dropped.len()).sum::<usize>(),
-        if with.iter().map(|(_, s)| s.dropped.len()).sum::<usize>() == 1 { "" } else { "s" },
+        "\n## Dropped after the replays\n\n{steps} step{} in {} data set{}: accepted by the search, but refitted with the multibody term of the robot with the effects found they did not cut their joint's held-out error, so they are not findings.\n",
+        if steps == 1 { "" } else { "s" },
         with.len(),
         if with.len() == 1 { "" } else { "s" },
     );

@@ -195,6 +195,14 @@ pub struct Analysis {
     pub delay_recalibrated_from: Option<f64>,
 }
 
+/// Fitted parameters as `name = value, …` (four decimals), as the report writes them.
+fn params_text(p: &[(&'static str, f64)]) -> String {
+    p.iter()
+        .map(|(k, v)| format!("{k} = {v:.4}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 impl Analysis {
     /// Each step dropped after the replays (`JointResult::dropped`) in one line: the effect,
     /// its joint and parameters, and its held-out RMSE on the final term, with what the search
@@ -208,11 +216,7 @@ impl Analysis {
                     "{} on {joint} ({}): held-out RMSE {:.3}° → {:.3}° with the final multibody \
                      term{}",
                     s.effect.name(),
-                    s.params
-                        .iter()
-                        .map(|(k, v)| format!("{k} = {v:.4}"))
-                        .collect::<Vec<_>>()
-                        .join(", "),
+                    params_text(&s.params),
                     rmse_deg(s.heldout_sse_before, s.heldout_n),
                     rmse_deg(s.heldout_sse_after, s.heldout_n),
                     s.found_heldout_rmse.map_or(String::new(), |(b, a)| format!(
@@ -1218,8 +1222,7 @@ fn bears_out(st: &Step) -> bool {
 /// keeping them in `JointResult::dropped`. A dropped effect is taken out of the joint's later
 /// steps too (a dead time back to the one before it, and its replay on the final robot gone),
 /// and a joint judged on the robot gives up its fitted servo when no step judged there is
-/// left. `None` when nothing was dropped,
-/// else the joints left with no step.
+/// left. `None` when nothing was dropped, else the joints left with no step.
 fn drop_uncut(
     results: &mut [JointResult],
     fixed: &mut BTreeMap<Joint, (f64, f64)>,
@@ -2196,11 +2199,7 @@ fn assemble(
             "{}: {}; fitted {}{} {} its held-out RMSE {:.2}° → {:.2}° (training ΔBIC {:.0}){}{}{}{}{}{}",
             results[j0].joint.name(),
             results[j0].features_before.summary(),
-            st.params
-                .iter()
-                .map(|(k, v)| format!("{k} = {v:.4}"))
-                .collect::<Vec<_>>()
-                .join(", "),
+            params_text(&st.params),
             match (st.effect, super::fit::second_placement(st.effect, &st.model)) {
                 (Effect::Backlash, true) => " (play after the motor)",
                 (Effect::Backlash, false) => " (play before the servo)",
@@ -2232,10 +2231,7 @@ fn assemble(
                 {
                     format!(
                         "; refitted with the final multibody term, from {} as the search fitted it",
-                        p0.iter()
-                            .map(|(k, v)| format!("{k} = {v:.4}"))
-                            .collect::<Vec<_>>()
-                            .join(", ")
+                        params_text(p0)
                     )
                 }
                 _ => String::new(),
