@@ -140,7 +140,7 @@ pub fn run(a: GapArgs, cfg: &WorldConfig, model: Option<&Path>) -> Result<()> {
         return benchmark_case(cfg, data, i, a.effect_free, &opts, &a.out);
     }
     let model_in = match model {
-        Some(p) => ModelFile::load(p)?,
+        Some(p) => ModelFile::load(p)?.read_from(&p.display().to_string()),
         None if a.demo && a.channel == Channel::Joints => {
             ModelFile::default_model().without_dead_time()
         }

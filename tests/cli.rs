@@ -421,6 +421,20 @@ fn gap_demo_writes_report_json_a_loadable_model_and_every_candidates_verdict() {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r2 = read_json(&again.join("report.json"));
+    // the second report and the model written from it say which file was tested
+    let model_path = out.join("model.toml").display().to_string();
+    let md2 = std::fs::read_to_string(again.join("report.md")).unwrap();
+    assert!(
+        md2.contains(&format!("Model under test: {model_path} (")),
+        "{}",
+        md2.lines().nth(2).unwrap_or("")
+    );
+    let written = std::fs::read_to_string(again.join("model.toml")).unwrap();
+    assert!(
+        written.contains(&model_path),
+        "{}",
+        written.lines().next().unwrap_or("")
+    );
     assert!(
         r2["calibration"]["delay_s"].as_f64().unwrap() > 0.02,
         "the extended model has a dead time now: {}",

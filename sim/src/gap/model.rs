@@ -141,6 +141,17 @@ impl ModelFile {
         Self::parse(&text, &path.display().to_string())
     }
 
+    /// The model as read from `file`: its `source` names the file first, then what the file
+    /// says of itself, so that a report and the model written from it say which file was tested.
+    pub fn read_from(mut self, file: &str) -> ModelFile {
+        self.source = if self.source.trim().is_empty() {
+            file.to_string()
+        } else {
+            format!("{file} ({})", self.source)
+        };
+        self
+    }
+
     /// TOML text.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("plain data serialises")
@@ -304,6 +315,21 @@ mod tests {
             "symmetric limit folded into V_max"
         );
         assert!((k.motor.v_max_rad_s - 38.82).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_model_read_from_a_file_names_the_file_before_its_own_source() {
+        let m = ModelFile::default_model();
+        let read = m.clone().read_from("runs/gap/model.toml");
+        assert_eq!(
+            read.source,
+            format!("runs/gap/model.toml ({})", m.source),
+            "the file, then what it says of itself"
+        );
+        assert_eq!(read.motors, m.motors, "only the source changes");
+        let mut bare = m;
+        bare.source = " ".into();
+        assert_eq!(bare.read_from("m.toml").source, "m.toml");
     }
 
     #[test]
