@@ -33,8 +33,9 @@ struct Cli {
     /// Override the robot model of the world config: `legs` (arms and head merged) or `full`.
     #[arg(long, global = true)]
     robot: Option<String>,
-    /// Model file (motor model + actuator effects + turf, as `nao-kick gap` writes it): its
-    /// actuator effects and turf replace the world config's; `gap` tests it against data.
+    /// Model file (motor model + actuator effects + turf + calibrated servo gains, as `nao-kick
+    /// gap` writes it): its actuator effects and turf replace the world config's, its servo gains
+    /// go over the world's; `gap` tests it against data.
     #[arg(long, global = true)]
     model: Option<PathBuf>,
     #[command(subcommand)]

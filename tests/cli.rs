@@ -429,6 +429,11 @@ fn gap_demo_writes_report_json_a_loadable_model_and_every_candidates_verdict() {
         "{}",
         md2.lines().nth(2).unwrap_or("")
     );
+    let first_model = std::fs::read_to_string(out.join("model.toml")).unwrap();
+    assert!(
+        first_model.contains("[servo.LKneePitch]"),
+        "the calibrated servos are written"
+    );
     let written = std::fs::read_to_string(again.join("model.toml")).unwrap();
     assert!(
         written.contains(&model_path),

@@ -325,13 +325,47 @@ fn a_near_miss_friction_on_a_hip_that_carries_the_leg_is_named_when_judged_on_th
     // candidate, it must be named with its threshold within 20 %, and the set's gap must shrink
     // at least 3× as the issue asks of every finding
     let cfg = WorldConfig::embedded();
-    let (_, sc) = run_case(&cfg, 15, false, 1, &GapOptions::default()).unwrap();
+    let opts = GapOptions::default();
+    let (rec, a, sc) = inspect_case(&cfg, Source::Simulator, 15, false, 1, &opts).unwrap();
     assert!(sc.hit, "set 15: {:?}", sc.found);
     for e in &sc.param_error {
         let e = e.expect("every hidden effect found");
         assert!(e <= 0.2, "parameter error {e}");
     }
     assert!(sc.shrink >= 3.0, "shrink {}", sc.shrink);
+    // The written model is the one the final errors were judged with: its simulated servos
+    // too (the hip's fitted through the replays, the others matched to their lags). Analysed
+    // again on the same data it finds nothing more, and its calibration comes back to within a
+    // quarter of the first analysis' final held-out error. A second analysis recalibrates T, D,
+    // V_max and the servo matching from the written values, so it lands near that error, not
+    // on it; a model file without the calibrated servos was 84 % above it (0.138° against
+    // 0.075°).
+    let hip = a
+        .model_out
+        .servo
+        .get("LHipPitch")
+        .expect("the hip's servo is written");
+    assert!(
+        (hip.kd_nms_per_rad / cfg.servo.leg.kd_nms_per_rad - 1.0).abs() > 0.05,
+        "the hip's fitted damping, not the world's: {hip:?}"
+    );
+    for j in rec.joints() {
+        assert!(a.model_out.servo.contains_key(j.name()), "{j:?}");
+    }
+    let again = analyse(&rec, &a.model_out, &opts).unwrap();
+    assert!(
+        again.report.findings.is_empty(),
+        "{:?}",
+        again.report.findings
+    );
+    let (first, second) = (
+        a.report.final_.heldout_rmse,
+        again.report.final_.heldout_rmse,
+    );
+    assert!(
+        second <= 1.25 * first,
+        "held-out {second:.3}° on the written model against the first analysis' {first:.3}°"
+    );
 }
 
 #[test]

@@ -87,7 +87,7 @@ pub struct RobotConfig {
 }
 
 /// Gains of one servo group.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ServoGains {
     /// Stiffness, N·m/rad.

@@ -1166,6 +1166,11 @@ fn analyse_at(
         let cal: Vec<JointModel> = a.joints.iter().map(|r| r.models[1].clone()).collect();
         let fin: Vec<JointModel> = a.joints.iter().map(|r| r.models[2].clone()).collect();
         super::multibody::set_weights(rep, &a.data, &cal, &fin);
+        // the written model's simulated servos: each recorded joint's as the final term had it
+        // (matched to its lag, or fitted through replays), so that the simulator runs the robot
+        // the final errors were judged with
+        let base = model.apply_to_world(&crate::config::WorldConfig::embedded());
+        a.model_out.servo.extend(matched_gains(&base, rep));
     }
     a.report.calibration.multibody = multibody;
     Ok(a)

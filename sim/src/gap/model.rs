@@ -19,14 +19,22 @@
 //! [turf]                       # the world's ball-on-turf coefficients
 //! rolling_resistance = 0.102
 //! viscous_drag_per_s = 0.0
+//! [servo.LKneePitch]           # optional: a joint's simulated servo (the world's gains otherwise)
+//! kp_nm_per_rad = 72.4
+//! kd_nms_per_rad = 0.95
+//! torque_limit_factor = 3.0
 //! ```
+//!
+//! `servo` holds the gains the gap workflow calibrated for the recorded joints' simulated servos
+//! (its multibody term, "How it works" in the README). The simulator puts them over the world's
+//! `[servo]` gains, as `[servo.joints.NAME]` of a world config would.
 //!
 //! A joint's working model ([`JointModel`]) is its motor parameters with the merged effects on
 //! top. A symmetric velocity-limit effect is the motor's V_max (folded into it when read, written
 //! back as the effect so that the simulator runs the same limit); an asymmetric one stays an
 //! effect.
 
-use crate::config::{ActuatorConfig, WorldConfig};
+use crate::config::{ActuatorConfig, ServoGains, WorldConfig};
 use crate::effects::{EffectSet, VelocityLimit};
 use crate::error::{Result, SimError};
 use crate::joints::Joint;
@@ -60,6 +68,9 @@ pub struct ModelFile {
     pub actuator: ActuatorConfig,
     /// Ball on turf.
     pub turf: TurfModel,
+    /// Simulated servo gains by joint name, over the world's (none: the world's own).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub servo: BTreeMap<String, ServoGains>,
 }
 
 impl ModelFile {
@@ -82,6 +93,7 @@ impl ModelFile {
                 rolling_resistance: cfg.turf.rolling_resistance,
                 viscous_drag_per_s: cfg.turf.viscous_drag_per_s,
             },
+            servo: BTreeMap::new(),
         }
     }
 
@@ -120,6 +132,24 @@ impl ModelFile {
             }
             e.validate()
                 .map_err(|(f, r)| bad(format!("actuator.joints.{name}.{f}"), r))?;
+        }
+        for (name, g) in &m.servo {
+            if Joint::from_name(name).is_none() {
+                return Err(bad(format!("servo.{name}"), "unknown joint".into()));
+            }
+            for (f, v, least) in [
+                ("kp_nm_per_rad", g.kp_nm_per_rad, false),
+                ("kd_nms_per_rad", g.kd_nms_per_rad, true),
+                ("torque_limit_factor", g.torque_limit_factor, false),
+            ] {
+                if !v.is_finite() || v < 0.0 || (!least && v == 0.0) {
+                    let want = if least { "≥ 0" } else { "> 0" };
+                    return Err(bad(
+                        format!("servo.{name}.{f}"),
+                        format!("must be finite and {want}, got {v}"),
+                    ));
+                }
+            }
         }
         for (f, v) in [
             ("turf.rolling_resistance", m.turf.rolling_resistance),
@@ -272,6 +302,9 @@ impl ModelFile {
         c.actuator = self.actuator.clone();
         c.turf.rolling_resistance = self.turf.rolling_resistance;
         c.turf.viscous_drag_per_s = self.turf.viscous_drag_per_s;
+        for (name, g) in &self.servo {
+            c.servo.joints.insert(name.clone(), g.clone());
+        }
         c
     }
 
@@ -315,6 +348,50 @@ mod tests {
             "symmetric limit folded into V_max"
         );
         assert!((k.motor.v_max_rad_s - 38.82).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_models_servo_gains_round_trip_and_are_the_simulated_robots() {
+        let mut m = ModelFile::default_model();
+        let cfg = WorldConfig::embedded();
+        assert!(
+            !m.to_toml().contains("[servo"),
+            "no section when the world's gains stand"
+        );
+        let mut g = cfg.servo.leg.clone();
+        g.kp_nm_per_rad *= 0.8;
+        g.kd_nms_per_rad *= 1.3;
+        m.servo.insert("LKneePitch".into(), g.clone());
+        let back = ModelFile::parse(&m.to_toml(), "x.toml").unwrap();
+        assert_eq!(back, m);
+        let w = back.apply_to_world(&cfg);
+        assert_eq!(w.gains_for(Joint::LKneePitch), &g);
+        assert_eq!(
+            w.gains_for(Joint::RKneePitch),
+            &cfg.servo.leg,
+            "others keep the world's"
+        );
+        // bad gains are refused, naming the field
+        for (from, to, field) in [
+            ("[servo.LKneePitch]", "[servo.LKneeRoll]", "servo.LKneeRoll"),
+            (
+                "kp_nm_per_rad = 64.0",
+                "kp_nm_per_rad = nan",
+                "servo.LKneePitch.kp_nm_per_rad",
+            ),
+            (
+                "kd_nms_per_rad = 1.3",
+                "kd_nms_per_rad = -1.0",
+                "servo.LKneePitch.kd_nms_per_rad",
+            ),
+        ] {
+            let text = m.to_toml();
+            assert!(text.contains(from), "{from} in {text}");
+            let err = ModelFile::parse(&text.replace(from, to), "m.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(field) && err.contains("m.toml"), "{err}");
+        }
     }
 
     #[test]
