@@ -1166,14 +1166,49 @@ fn analyse_at(
         let cal: Vec<JointModel> = a.joints.iter().map(|r| r.models[1].clone()).collect();
         let fin: Vec<JointModel> = a.joints.iter().map(|r| r.models[2].clone()).collect();
         super::multibody::set_weights(rep, &a.data, &cal, &fin);
-        // the written model's simulated servos: each recorded joint's as the final term had it
-        // (matched to its lag, or fitted through replays), so that the simulator runs the robot
-        // the final errors were judged with
-        let base = model.apply_to_world(&crate::config::WorldConfig::embedded());
-        a.model_out.servo.extend(matched_gains(&base, rep));
+        a.model_out
+            .servo
+            .extend(written_servos(model, rep, &a.joints));
     }
     a.report.calibration.multibody = multibody;
     Ok(a)
+}
+
+/// The simulated servo gains the written model carries, by joint: each recorded joint's as the
+/// final term `rep` had them (matched to its lag, or fitted through replays for a candidate
+/// judged on the robot), so that the simulator runs the robot the final errors were judged
+/// with. A joint whose final errors are its replay on the final robot (`RobotFinal::used`) gets
+/// that fit's gains instead. Left out (the model's gains stand): a gain at the end of the range
+/// the fits allow, which the readings did not pin down, and the servos the recording does not
+/// show, which the final robot's fit can move to those ends (a hip roll's kp × 5 beside a
+/// knee's own dead time, simulator seed 1's set 6).
+fn written_servos(
+    model: &ModelFile,
+    rep: &TermReport,
+    joints: &[JointResult],
+) -> Vec<(String, crate::config::ServoGains)> {
+    let base = model.apply_to_world(&crate::config::WorldConfig::embedded());
+    let mut scales: BTreeMap<String, (f64, f64)> = rep
+        .iter()
+        .map(|(n, m)| (n.clone(), (m.kp_scale, m.kd_scale)))
+        .collect();
+    for r in joints {
+        if let Some(f) = r.on_robot_final.as_ref().filter(|f| f.used) {
+            scales.insert(r.joint.name().to_string(), (f.kp_scale, f.kd_scale));
+        }
+    }
+    scales
+        .into_iter()
+        .filter(|(_, (kp, kd))| {
+            !super::multibody::at_scale_bound(*kp) && !super::multibody::at_scale_bound(*kd)
+        })
+        .filter_map(|(name, (kp, kd))| {
+            let mut g = base.gains_for(Joint::from_name(&name)?).clone();
+            g.kp_nm_per_rad *= kp;
+            g.kd_nms_per_rad *= kd;
+            Some((name, g))
+        })
+        .collect()
 }
 
 /// Each recorded servo's gains as the term's lag matching scaled them from `base`'s.
@@ -2672,6 +2707,72 @@ mod tests {
             on_robot_final: None,
             dropped: vec![],
         }
+    }
+
+    /// The written model's servos are the final term's, a final-robot replay's where the joint's
+    /// final errors are that replay, and none that sits at the end of the fits' range.
+    #[test]
+    fn the_written_servos_are_the_final_terms_or_the_used_final_robots_and_never_a_bound() {
+        use super::super::multibody::MultibodyJoint;
+        let plain = knee_30ms();
+        let term = |kp: f64, kd: f64| MultibodyJoint {
+            kp_scale: kp,
+            kd_scale: kd,
+            alpha: 1.0,
+            alpha_final: 1.0,
+            rms_deg: 0.1,
+        };
+        let rep: TermReport = [
+            ("LKneePitch", term(5.0, 4.79)),
+            ("LAnklePitch", term(0.9, 1.2)),
+            ("RHipRoll", term(1.1, 0.2)),
+            ("RKneePitch", term(0.8, 0.7)),
+        ]
+        .into_iter()
+        .map(|(n, m)| (n.to_string(), m))
+        .collect();
+        let rmse = |x: f64| Rmse {
+            rmse: x,
+            heldout_rmse: x,
+        };
+        let final_robot = |kp: f64, kd: f64, used: bool| RobotFinal {
+            kp_scale: kp,
+            kd_scale: kd,
+            robot: rmse(0.1),
+            chain: rmse(0.2),
+            used,
+            replays: 10,
+            servos: vec![("LHipRoll".into(), 5.0, 1.0, false)],
+            heldout_trace: vec![],
+        };
+        let mut knee = found_steps(&plain, vec![(Effect::Delay, plain.clone())]);
+        knee.on_robot_final = Some(final_robot(1.2, 1.35, true));
+        let mut other = found_steps(&plain, vec![(Effect::Delay, plain.clone())]);
+        other.joint = Joint::RKneePitch;
+        other.on_robot_final = Some(final_robot(2.0, 2.0, false));
+        let model = ModelFile::default_model();
+        let leg = crate::config::WorldConfig::embedded().servo.leg;
+        let got: BTreeMap<String, (f64, f64)> = written_servos(&model, &rep, &[knee, other])
+            .into_iter()
+            .map(|(n, g)| {
+                let s = (
+                    g.kp_nm_per_rad / leg.kp_nm_per_rad,
+                    g.kd_nms_per_rad / leg.kd_nms_per_rad,
+                );
+                (n, s)
+            })
+            .collect();
+        let near =
+            |a: (f64, f64), b: (f64, f64)| (a.0 - b.0).abs() < 1e-12 && (a.1 - b.1).abs() < 1e-12;
+        // the knee's final errors are its final-robot replay: that fit's gains, not the term's
+        // clamped ones; the other knee's replay was not used, so the term's stand
+        assert!(near(got["LKneePitch"], (1.2, 1.35)), "{got:?}");
+        assert!(near(got["RKneePitch"], (0.8, 0.7)), "{got:?}");
+        assert!(near(got["LAnklePitch"], (0.9, 1.2)), "{got:?}");
+        // a damping at the range's end, and a servo the recording does not show, are left out
+        assert!(!got.contains_key("RHipRoll"), "{got:?}");
+        assert!(!got.contains_key("LHipRoll"), "{got:?}");
+        assert_eq!(got.len(), 3, "{got:?}");
     }
 
     /// Steps whose refit on the final term does not cut the held-out error are dropped: the

@@ -38,6 +38,14 @@ use std::collections::BTreeMap;
 /// Largest change of a servo gain the matching may make (either way).
 const GAIN_SCALE_RANGE: (f64, f64) = (0.2, 5.0);
 
+/// Whether a servo gain's scale sits at the end of the range the matching (and the limb's fit
+/// on the final robot, which keeps the same factor of 5 either way) allows: the readings did
+/// not pin it down, the range did.
+pub fn at_scale_bound(scale: f64) -> bool {
+    let (lo, hi) = GAIN_SCALE_RANGE;
+    !scale.is_finite() || scale <= lo * (1.0 + 1e-9) || scale >= hi * (1.0 - 1e-9)
+}
+
 /// What the term's calibration set for one joint.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
