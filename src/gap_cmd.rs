@@ -337,6 +337,42 @@ fn stage_table_ball(md: &mut String, r: &Report) {
     );
 }
 
+/// report.md's line on the servo gains `model.toml` carries (`written`) for the joints of the
+/// multibody term `mb`, and those it leaves as the input model (`input`) has them.
+fn servos_line(
+    mb: &std::collections::BTreeMap<String, nao_kick_sim::gap::multibody::MultibodyJoint>,
+    written: &std::collections::BTreeMap<String, nao_kick_sim::config::ServoGains>,
+    input: &std::collections::BTreeMap<String, nao_kick_sim::config::ServoGains>,
+) -> String {
+    let fresh: Vec<String> = written
+        .iter()
+        .filter(|(n, g)| input.get(*n) != Some(*g))
+        .map(|(n, g)| format!("{n} {:.1} / {:.3}", g.kp_nm_per_rad, g.kd_nms_per_rad))
+        .collect();
+    let kept: Vec<&str> = mb
+        .keys()
+        .filter(|n| !written.contains_key(*n))
+        .map(String::as_str)
+        .collect();
+    let mut line =
+        String::from("\nWritten to `model.toml` as `[servo.NAME]` (kp N·m/rad / kd N·m·s/rad): ");
+    line.push_str(&if fresh.is_empty() {
+        "none".to_string()
+    } else {
+        fresh.join(", ")
+    });
+    if !kept.is_empty() {
+        let _ = write!(
+            line,
+            ". Left as the input model has them (a gain at the end of the fits' factor-of-5 \
+             range, which the readings did not pin down): {}",
+            kept.join(", ")
+        );
+    }
+    line.push_str(".\n");
+    line
+}
+
 fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f64) -> Result<()> {
     write_report(out, &an.report, &an.model_out)?;
     let mut md = String::from("# Gap report: joints\n\n");
@@ -462,6 +498,7 @@ fn write_outputs_joints(out: &Path, an: &Analysis, model_in: &ModelFile, secs: f
                 m.kp_scale, m.kd_scale, m.alpha, m.alpha_final, m.rms_deg
             );
         }
+        md.push_str(&servos_line(mb, &an.model_out.servo, &model_in.servo));
     }
     md.push_str("\n## Where the calibrated model's error sits (training trials, RMS °)\n\n| joint | all | after steps | reversals | steady | high velocity | moving + | moving − | steady mean | slope °/rad |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for j in &an.joints {
@@ -1462,6 +1499,33 @@ fn dropped_section(md: &mut String, scores: &[(bool, CaseScore)]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// report.md says which servos `model.toml` carries, with their gains, and which it leaves
+    /// as the input model has them.
+    #[test]
+    fn report_md_lists_the_written_servo_gains_and_the_ones_left_as_they_were() {
+        use nao_kick_sim::gap::multibody::MultibodyJoint;
+        let term = |kp: f64| MultibodyJoint {
+            kp_scale: kp,
+            kd_scale: 1.0,
+            alpha: 1.0,
+            alpha_final: 1.0,
+            rms_deg: 0.1,
+        };
+        let mb = std::collections::BTreeMap::from([
+            ("LKneePitch".to_string(), term(0.9)),
+            ("RHipRoll".to_string(), term(5.0)),
+        ]);
+        let mut g = WorldConfig::embedded().servo.leg;
+        g.kp_nm_per_rad = 72.0;
+        let written = std::collections::BTreeMap::from([("LKneePitch".to_string(), g)]);
+        let line = servos_line(&mb, &written, &Default::default());
+        assert!(line.contains("LKneePitch 72.0 / 1.000"), "{line}");
+        assert!(line.contains("Left as the input model has them"), "{line}");
+        assert!(line.trim_end().ends_with("RHipRoll."), "{line}");
+        let none = servos_line(&mb, &Default::default(), &Default::default());
+        assert!(none.contains("): none. Left"), "{none}");
+    }
 
     /// `--resume` takes a data set's kept score back only from a run of the same benchmark: the
     /// same source, seed and options, the same data set, findings that fit its hidden effects;
