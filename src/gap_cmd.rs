@@ -351,7 +351,7 @@ fn servos_line(
         .collect();
     let kept: Vec<&str> = mb
         .keys()
-        .filter(|n| !written.contains_key(*n))
+        .filter(|n| written.get(*n) == input.get(*n))
         .map(String::as_str)
         .collect();
     let mut line =
@@ -1518,13 +1518,19 @@ mod tests {
         ]);
         let mut g = WorldConfig::embedded().servo.leg;
         g.kp_nm_per_rad = 72.0;
-        let written = std::collections::BTreeMap::from([("LKneePitch".to_string(), g)]);
+        let written = std::collections::BTreeMap::from([("LKneePitch".to_string(), g.clone())]);
         let line = servos_line(&mb, &written, &Default::default());
         assert!(line.contains("LKneePitch 72.0 / 1.000"), "{line}");
         assert!(line.contains("Left as the input model has them"), "{line}");
         assert!(line.trim_end().ends_with("RHipRoll."), "{line}");
         let none = servos_line(&mb, &Default::default(), &Default::default());
         assert!(none.contains("): none. Left"), "{none}");
+        // a joint whose gains stay the input model's is left as it was, not dropped from the line
+        let input = std::collections::BTreeMap::from([("RHipRoll".to_string(), g.clone())]);
+        let mut carried = written.clone();
+        carried.insert("RHipRoll".into(), g);
+        let again = servos_line(&mb, &carried, &input);
+        assert!(again.trim_end().ends_with("RHipRoll."), "{again}");
     }
 
     /// `--resume` takes a data set's kept score back only from a run of the same benchmark: the

@@ -98,6 +98,28 @@ pub struct ServoGains {
     pub torque_limit_factor: f64,
 }
 
+impl ServoGains {
+    /// The first field out of range, with why: stiffness and the torque factor must be positive,
+    /// damping at least 0, all finite.
+    pub fn validate(&self) -> std::result::Result<(), (&'static str, String)> {
+        for (f, v, zero_ok) in [
+            ("kp_nm_per_rad", self.kp_nm_per_rad, false),
+            ("kd_nms_per_rad", self.kd_nms_per_rad, true),
+            ("torque_limit_factor", self.torque_limit_factor, false),
+        ] {
+            if !v.is_finite() || v < 0.0 || (!zero_ok && v == 0.0) {
+                let want = if zero_ok {
+                    "a finite number ≥ 0"
+                } else {
+                    "a positive finite number"
+                };
+                return Err((f, format!("must be {want}, got {v}")));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Servo gains per group, with optional per-joint overrides.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -485,12 +507,8 @@ impl WorldConfig {
             }
         }
         let check_gains = |field: &str, g: &ServoGains| -> Result<()> {
-            positive(&format!("{field}.kp_nm_per_rad"), g.kp_nm_per_rad)?;
-            nonneg(&format!("{field}.kd_nms_per_rad"), g.kd_nms_per_rad)?;
-            positive(
-                &format!("{field}.torque_limit_factor"),
-                g.torque_limit_factor,
-            )
+            g.validate()
+                .map_err(|(f, why)| bad(&format!("{field}.{f}"), why))
         };
         check_gains("servo.leg", &self.servo.leg)?;
         check_gains("servo.upper", &self.servo.upper)?;

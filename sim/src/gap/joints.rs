@@ -1202,13 +1202,21 @@ fn written_servos(
         .filter(|(_, (kp, kd))| {
             !super::multibody::at_scale_bound(*kp) && !super::multibody::at_scale_bound(*kd)
         })
-        .filter_map(|(name, (kp, kd))| {
-            let mut g = base.gains_for(Joint::from_name(&name)?).clone();
-            g.kp_nm_per_rad *= kp;
-            g.kd_nms_per_rad *= kd;
-            Some((name, g))
-        })
+        .filter_map(|(name, (kp, kd))| scaled_gains(&base, &name, kp, kd))
         .collect()
+}
+
+/// `name`'s servo gains in `base`, kp and kd scaled (None for a name that is no joint).
+fn scaled_gains(
+    base: &crate::config::WorldConfig,
+    name: &str,
+    kp: f64,
+    kd: f64,
+) -> Option<(String, crate::config::ServoGains)> {
+    let mut g = base.gains_for(Joint::from_name(name)?).clone();
+    g.kp_nm_per_rad *= kp;
+    g.kd_nms_per_rad *= kd;
+    Some((name.to_string(), g))
 }
 
 /// Each recorded servo's gains as the term's lag matching scaled them from `base`'s.
@@ -1217,12 +1225,7 @@ fn matched_gains(
     term: &TermReport,
 ) -> Vec<(String, crate::config::ServoGains)> {
     term.iter()
-        .filter_map(|(name, m)| {
-            let mut g = base.gains_for(Joint::from_name(name)?).clone();
-            g.kp_nm_per_rad *= m.kp_scale;
-            g.kd_nms_per_rad *= m.kd_scale;
-            Some((name.clone(), g))
-        })
+        .filter_map(|(name, m)| scaled_gains(base, name, m.kp_scale, m.kd_scale))
         .collect()
 }
 

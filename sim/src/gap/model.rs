@@ -137,19 +137,8 @@ impl ModelFile {
             if Joint::from_name(name).is_none() {
                 return Err(bad(format!("servo.{name}"), "unknown joint".into()));
             }
-            for (f, v, least) in [
-                ("kp_nm_per_rad", g.kp_nm_per_rad, false),
-                ("kd_nms_per_rad", g.kd_nms_per_rad, true),
-                ("torque_limit_factor", g.torque_limit_factor, false),
-            ] {
-                if !v.is_finite() || v < 0.0 || (!least && v == 0.0) {
-                    let want = if least { "≥ 0" } else { "> 0" };
-                    return Err(bad(
-                        format!("servo.{name}.{f}"),
-                        format!("must be finite and {want}, got {v}"),
-                    ));
-                }
-            }
+            g.validate()
+                .map_err(|(f, why)| bad(format!("servo.{name}.{f}"), why))?;
         }
         for (f, v) in [
             ("turf.rolling_resistance", m.turf.rolling_resistance),
